@@ -1,0 +1,165 @@
+"""Collect, split, save and load offline meta-RL datasets (SPEC §2)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import RandomPolicy
+
+from iwvi.data.validate import DatasetError, OfflineKeys, validate_dataset
+from iwvi.tasks.base import TaskFamily
+from iwvi.tasks.env import TaskFamilyEnv
+
+__all__ = [
+    "collect_offline_dataset",
+    "describe_dataset",
+    "load_dataset",
+    "save_dataset",
+    "split_tasks",
+]
+
+_INFO_FILE = "iwvi_dataset.json"
+
+
+def collect_offline_dataset(
+    family: TaskFamily,
+    num_tasks: int = 100,
+    num_transitions: int = 200,
+    policy: TensorDictModuleBase | None = None,
+    seed: int = 0,
+    device: torch.device | str = "cpu",
+) -> TensorDict:
+    """Collects ``num_tasks`` tasks × ``num_transitions`` transitions in one batched rollout.
+
+    Each task draws its parameters once; all tasks step together in one
+    :class:`~iwvi.tasks.TaskFamilyEnv`. The behaviour policy is uniform random by default and
+    may be any TorchRL policy reading ``"observation"`` and writing ``"action"``.
+
+    Returns a TensorDict of batch ``[M, N]`` in the layout checked by
+    :func:`~iwvi.data.validate_dataset`, with ``task_index`` and the true ``task_params``.
+
+    Example:
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=4, num_transitions=10)
+        >>> data["observation"].shape
+        torch.Size([4, 10, 2])
+    """
+    if num_tasks < 2:
+        raise ValueError(f"num_tasks={num_tasks}; expected at least 2")
+    if num_transitions < 1:
+        raise ValueError(f"num_transitions={num_transitions}; expected at least 1")
+    generator = torch.Generator(device=device).manual_seed(seed)
+    params = family.sample_params((num_tasks,), generator)
+    env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=params)
+    env.set_seed(seed + 1)
+    if policy is None:
+        policy = RandomPolicy(env.action_spec)
+    with torch.random.fork_rng(devices=[]), torch.no_grad():
+        torch.manual_seed(seed + 2)
+        rollout = env.rollout(num_transitions, policy, break_when_any_done=False)
+    data = TensorDict(
+        {
+            OfflineKeys.observation: rollout["observation"],
+            OfflineKeys.action: family.clip_action(rollout["action"]),
+            OfflineKeys.next_observation: rollout["next", "observation"],
+            OfflineKeys.reward: rollout["next", "reward"],
+            OfflineKeys.done: rollout["next", "done"],
+            OfflineKeys.task_index: torch.arange(num_tasks, device=device)
+            .unsqueeze(-1)
+            .expand(num_tasks, num_transitions)
+            .clone(),
+            OfflineKeys.task_params: rollout["task_params"],
+        },
+        batch_size=[num_tasks, num_transitions],
+        device=device,
+    )
+    return validate_dataset(data, family)
+
+
+def split_tasks(
+    data: TensorDictBase, num_validation: int = 20
+) -> tuple[TensorDictBase, TensorDictBase]:
+    """Splits by task: the first ``num_validation`` tasks validate, the rest train (SPEC §2).
+
+    Example:
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=10, num_transitions=3)
+        >>> train, valid = split_tasks(data, num_validation=2)
+        >>> train.batch_size, valid.batch_size
+        (torch.Size([8, 3]), torch.Size([2, 3]))
+    """
+    num_tasks = data.batch_size[0]
+    if not 1 <= num_validation < num_tasks:
+        raise ValueError(
+            f"num_validation={num_validation}; expected 1 <= num_validation < M={num_tasks}"
+        )
+    return data[num_validation:], data[:num_validation]
+
+
+def save_dataset(
+    data: TensorDictBase,
+    path: str | Path,
+    info: dict | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Validates and saves a dataset as a TensorDict memmap directory.
+
+    An existing path is never replaced unless ``overwrite=True``. ``info`` (family name,
+    seed, behaviour policy, ...) is stored as JSON beside the tensors.
+    """
+    validate_dataset(data)
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(
+            f"dataset path {str(path)!r} already exists; choose another path or pass overwrite=True"
+        )
+    data.memmap(path, existsok=overwrite)
+    with open(path / _INFO_FILE, "w") as f:
+        json.dump(info or {}, f, indent=2, sort_keys=True)
+    return path
+
+
+def load_dataset(
+    path: str | Path, family: TaskFamily | None = None
+) -> tuple[TensorDict, dict]:
+    """Loads a dataset saved by :func:`save_dataset` (or any memmap in the same layout).
+
+    The data are read into memory and validated (against ``family`` when given) before
+    they are returned with the stored info dict.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        raise DatasetError(f"dataset path {str(path)!r} is not a directory")
+    try:
+        data = TensorDict.load_memmap(path).to_tensordict()
+    except Exception as err:  # a corrupt or foreign directory
+        raise DatasetError(f"dataset path {str(path)!r} could not be read as a TensorDict: {err}")
+    info_file = path / _INFO_FILE
+    info = json.loads(info_file.read_text()) if info_file.exists() else {}
+    return validate_dataset(data, family), info
+
+
+def describe_dataset(data: TensorDictBase) -> str:
+    """A short human-readable summary: sizes, state/action ranges, reward, parameters."""
+    num_tasks, num_transitions = data.batch_size
+    lines = [f"offline dataset: {num_tasks} tasks × {num_transitions} transitions"]
+    for key in (OfflineKeys.observation, OfflineKeys.action, OfflineKeys.reward):
+        value = data.get(key).flatten(0, 1)
+        lo, hi = value.min(0).values.tolist(), value.max(0).values.tolist()
+        mean = value.mean(0).tolist()
+        fmt = lambda xs: "[" + ", ".join(f"{x:.3f}" for x in xs) + "]"  # noqa: E731
+        lines.append(f"  {_key_name(key):<12} min {fmt(lo)} max {fmt(hi)} mean {fmt(mean)}")
+    if OfflineKeys.task_params in data.keys():
+        params = data[OfflineKeys.task_params][:, 0]
+        lines.append(
+            f"  task_params  min {params.min(0).values.tolist()} max {params.max(0).values.tolist()}"
+        )
+    return "\n".join(lines)
+
+
+def _key_name(key) -> str:
+    return key if isinstance(key, str) else "/".join(key)

@@ -1,0 +1,164 @@
+"""The task-family interface: what a family of MDPs sharing spaces and reward must provide.
+
+A task family is the "real BAMDP" of the paper: every episode draws a parameter vector
+(viscosity, pole mass, ...) and the dynamics depend on it. Everything is batched torch: one
+call steps ``B`` states under ``B`` different parameter vectors.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Sequence
+
+import torch
+
+__all__ = ["TaskFamily", "UniformBox"]
+
+
+class UniformBox:
+    """A box ``[low, high]`` per dimension, sampled uniformly.
+
+    Args:
+        low: lower bounds, one per dimension.
+        high: upper bounds, one per dimension (``high >= low``).
+        names: optional names of the dimensions, used in error messages.
+
+    Example:
+        >>> box = UniformBox([0.0, -1.0], [0.3, 1.0])
+        >>> box.sample((5,)).shape
+        torch.Size([5, 2])
+    """
+
+    def __init__(
+        self,
+        low: Sequence[float],
+        high: Sequence[float],
+        names: Sequence[str] | None = None,
+    ) -> None:
+        self.low = torch.as_tensor(low, dtype=torch.float32).reshape(-1)
+        self.high = torch.as_tensor(high, dtype=torch.float32).reshape(-1)
+        names = list(names) if names is not None else [f"dim{i}" for i in range(len(self.low))]
+        if self.low.shape != self.high.shape or len(names) != self.low.numel():
+            raise ValueError(
+                f"UniformBox: low {tuple(self.low.shape)}, high {tuple(self.high.shape)} and "
+                f"names ({len(names)}) must have the same length"
+            )
+        for name, lo, hi in zip(names, self.low.tolist(), self.high.tolist(), strict=True):
+            if not hi >= lo:
+                raise ValueError(f"UniformBox: range of {name!r} is [{lo}, {hi}]; expected low <= high")
+        self.names = names
+
+    @property
+    def dim(self) -> int:
+        return self.low.numel()
+
+    def sample(
+        self,
+        batch_shape: Sequence[int],
+        generator: torch.Generator | None = None,
+        device: torch.device | str | None = None,
+    ) -> torch.Tensor:
+        u = torch.rand(
+            (*batch_shape, self.dim), generator=generator, device=_gen_device(generator, device)
+        )
+        low, high = self.low.to(u.device), self.high.to(u.device)
+        return low + (high - low) * u
+
+    def contains(self, x: torch.Tensor) -> torch.Tensor:
+        low, high = self.low.to(x.device), self.high.to(x.device)
+        return ((x >= low) & (x <= high)).all(-1)
+
+    def __repr__(self) -> str:
+        ranges = ", ".join(
+            f"{n}=[{lo:g}, {hi:g}]"
+            for n, lo, hi in zip(self.names, self.low.tolist(), self.high.tolist(), strict=True)
+        )
+        return f"UniformBox({ranges})"
+
+
+def _gen_device(generator: torch.Generator | None, device) -> torch.device:
+    if generator is not None:
+        return generator.device
+    return torch.device(device) if device is not None else torch.device("cpu")
+
+
+class TaskFamily(abc.ABC):
+    """Abstract family of MDPs that differ only in a parameter vector.
+
+    Subclasses set the class attributes and implement :meth:`dynamics`,
+    :meth:`reward` and :meth:`sample_initial_state`. All methods are batched over any
+    leading dimensions and must not synchronise with the host.
+
+    Attributes:
+        name: short identifier (``"pendulum"``).
+        state_names / action_names / param_names: names of each dimension.
+        horizon: episode length in steps.
+    """
+
+    name: str
+    state_names: tuple[str, ...]
+    action_names: tuple[str, ...]
+    param_names: tuple[str, ...]
+    horizon: int = 200
+
+    def __init__(self, action_low: Sequence[float], action_high: Sequence[float], params: UniformBox):
+        self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
+        self.action_high = torch.as_tensor(action_high, dtype=torch.float32)
+        if params.dim != len(self.param_names):
+            raise ValueError(
+                f"{type(self).__name__}: parameter box has {params.dim} dims, "
+                f"expected {len(self.param_names)} ({', '.join(self.param_names)})"
+            )
+        self.params = params
+
+    # -- sizes -------------------------------------------------------------------------
+    @property
+    def state_dim(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_names)
+
+    @property
+    def param_dim(self) -> int:
+        return len(self.param_names)
+
+    # -- sampling ----------------------------------------------------------------------
+    def sample_params(
+        self,
+        batch_shape: Sequence[int],
+        generator: torch.Generator | None = None,
+        device: torch.device | str | None = None,
+    ) -> torch.Tensor:
+        """Draws task parameters, shape ``[*batch_shape, param_dim]``."""
+        return self.params.sample(batch_shape, generator, device)
+
+    @abc.abstractmethod
+    def sample_initial_state(
+        self,
+        batch_shape: Sequence[int],
+        generator: torch.Generator | None = None,
+        device: torch.device | str | None = None,
+    ) -> torch.Tensor:
+        """Draws initial states, shape ``[*batch_shape, state_dim]``."""
+
+    # -- dynamics ----------------------------------------------------------------------
+    def clip_action(self, action: torch.Tensor) -> torch.Tensor:
+        low, high = self.action_low.to(action), self.action_high.to(action)
+        return torch.maximum(torch.minimum(action, high), low)
+
+    @abc.abstractmethod
+    def dynamics(self, state: torch.Tensor, action: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+        """Next state for an already clipped action (batched over leading dims)."""
+
+    def step(self, state: torch.Tensor, action: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+        """Clips the action to its bounds and returns the next state."""
+        return self.dynamics(state, self.clip_action(action), params)
+
+    @abc.abstractmethod
+    def reward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Known reward of the family on the pre-step state, shape ``[*batch]``."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(params={self.params!r}, horizon={self.horizon})"
