@@ -30,7 +30,9 @@ def main(cfg: DictConfig) -> None:
     )
     train, valid = split_tasks(data, cfg.data.num_validation)
     path = save_dataset(
-        data, run_dir / "offline_data", info={"task": cfg.task, "variant": cfg.variant, "seed": cfg.seed}
+        data,
+        run_dir / "offline_data",
+        info={"task": cfg.task, "variant": cfg.variant, "seed": cfg.seed},
     )
     print(describe_dataset(data))
     print(f"  split: {train.batch_size[0]} training tasks, {valid.batch_size[0]} validation tasks")

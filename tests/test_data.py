@@ -84,11 +84,15 @@ def _corrupt(data, key, value):
 
 BAD_CASES = {
     "nan observation": (
-        lambda d: _corrupt(d, "observation", d["observation"].index_fill(2, torch.tensor([0]), float("nan"))),
+        lambda d: _corrupt(
+            d, "observation", d["observation"].index_fill(2, torch.tensor([0]), float("nan"))
+        ),
         "'observation' has .* NaN/inf",
     ),
     "inf reward": (
-        lambda d: _corrupt(d, ("next", "reward"), torch.full_like(d["next", "reward"], float("inf"))),
+        lambda d: _corrupt(
+            d, ("next", "reward"), torch.full_like(d["next", "reward"], float("inf"))
+        ),
         "'next/reward' has .* NaN/inf",
     ),
     "missing key": (lambda d: d.exclude(("next", "observation")), "missing key 'next/observation'"),

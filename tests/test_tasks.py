@@ -97,7 +97,9 @@ def test_pendulum_energy_drift_is_bounded_by_semi_implicit_euler():
     assert (_pendulum_energy(explicit) - e0).abs().item() > 10 * deviation.max()
 
 
-@pytest.mark.parametrize("family", [ViscousPendulum(), CartpoleSwingUp(), make_family("cartpole", variant="ref")])
+@pytest.mark.parametrize(
+    "family", [ViscousPendulum(), CartpoleSwingUp(), make_family("cartpole", variant="ref")]
+)
 def test_parameters_and_initial_states_in_their_ranges(family):
     g = torch.Generator().manual_seed(0)
     params = family.sample_params((10_000,), g)

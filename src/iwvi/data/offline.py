@@ -123,9 +123,7 @@ def save_dataset(
     return path
 
 
-def load_dataset(
-    path: str | Path, family: TaskFamily | None = None
-) -> tuple[TensorDict, dict]:
+def load_dataset(path: str | Path, family: TaskFamily | None = None) -> tuple[TensorDict, dict]:
     """Loads a dataset saved by :func:`save_dataset` (or any memmap in the same layout).
 
     The data are read into memory and validated (against ``family`` when given) before
@@ -137,7 +135,9 @@ def load_dataset(
     try:
         data = TensorDict.load_memmap(path).to_tensordict()
     except Exception as err:  # a corrupt or foreign directory
-        raise DatasetError(f"dataset path {str(path)!r} could not be read as a TensorDict: {err}")
+        raise DatasetError(
+            f"dataset path {str(path)!r} could not be read as a TensorDict: {err}"
+        ) from err
     info_file = path / _INFO_FILE
     info = json.loads(info_file.read_text()) if info_file.exists() else {}
     return validate_dataset(data, family), info

@@ -71,9 +71,13 @@ def validate_dataset(
     def tensor(key, floating: bool = True) -> torch.Tensor:
         value = data.get(key)
         if not isinstance(value, torch.Tensor):
-            raise DatasetError(f"key {_name(key)!r} holds {type(value).__name__}; expected a tensor")
+            raise DatasetError(
+                f"key {_name(key)!r} holds {type(value).__name__}; expected a tensor"
+            )
         if floating and not value.is_floating_point():
-            raise DatasetError(f"key {_name(key)!r} has dtype {value.dtype}; expected a float dtype")
+            raise DatasetError(
+                f"key {_name(key)!r} has dtype {value.dtype}; expected a float dtype"
+            )
         if floating and not torch.isfinite(value).all():
             bad = (~torch.isfinite(value)).sum().item()
             raise DatasetError(f"key {_name(key)!r} has {bad} NaN/inf value(s); expected finite")
@@ -82,7 +86,9 @@ def validate_dataset(
     def check_shape(key, value: torch.Tensor, trailing: tuple[int, ...] | None, what: str):
         if value.dim() != 3 or (trailing is not None and tuple(value.shape[2:]) != trailing):
             expected = f"[{num_tasks}, {num_transitions}, {what}]"
-            raise DatasetError(f"key {_name(key)!r} has shape {tuple(value.shape)}; expected {expected}")
+            raise DatasetError(
+                f"key {_name(key)!r} has shape {tuple(value.shape)}; expected {expected}"
+            )
 
     obs = tensor(OfflineKeys.observation)
     check_shape(OfflineKeys.observation, obs, None, "S")

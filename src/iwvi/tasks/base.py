@@ -45,7 +45,9 @@ class UniformBox:
             )
         for name, lo, hi in zip(names, self.low.tolist(), self.high.tolist(), strict=True):
             if not hi >= lo:
-                raise ValueError(f"UniformBox: range of {name!r} is [{lo}, {hi}]; expected low <= high")
+                raise ValueError(
+                    f"UniformBox: range of {name!r} is [{lo}, {hi}]; expected low <= high"
+                )
         self.names = names
 
     @property
@@ -101,7 +103,9 @@ class TaskFamily(abc.ABC):
     param_names: tuple[str, ...]
     horizon: int = 200
 
-    def __init__(self, action_low: Sequence[float], action_high: Sequence[float], params: UniformBox):
+    def __init__(
+        self, action_low: Sequence[float], action_high: Sequence[float], params: UniformBox
+    ):
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
         self.action_high = torch.as_tensor(action_high, dtype=torch.float32)
         if params.dim != len(self.param_names):
@@ -149,7 +153,9 @@ class TaskFamily(abc.ABC):
         return torch.maximum(torch.minimum(action, high), low)
 
     @abc.abstractmethod
-    def dynamics(self, state: torch.Tensor, action: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    def dynamics(
+        self, state: torch.Tensor, action: torch.Tensor, params: torch.Tensor
+    ) -> torch.Tensor:
         """Next state for an already clipped action (batched over leading dims)."""
 
     def step(self, state: torch.Tensor, action: torch.Tensor, params: torch.Tensor) -> torch.Tensor:

@@ -52,7 +52,9 @@ class CartpoleSwingUp(TaskFamily):
         gravity: float = 9.8,
         cart_mass: float = 1.0,
     ) -> None:
-        box = UniformBox(*zip(pole_mass_range, pole_length_range), names=self.param_names)
+        box = UniformBox(
+            *zip(pole_mass_range, pole_length_range, strict=True), names=self.param_names
+        )
         super().__init__([-max_force], [max_force], box)
         if initial_law not in _INITIAL_LAWS:
             raise ValueError(f"initial_law={initial_law!r}; expected one of {_INITIAL_LAWS}")

@@ -36,8 +36,7 @@ class TaskFamilyEnv(EnvBase):
     Example:
         >>> from iwvi.tasks import ViscousPendulum
         >>> env = TaskFamilyEnv(ViscousPendulum(), batch_size=[8])
-        >>> env.set_seed(0)  # doctest: +ELLIPSIS
-        ...
+        >>> _ = env.set_seed(0)
         >>> env.rollout(5).shape
         torch.Size([8, 5])
     """

@@ -7,7 +7,7 @@ horizon). Each reset draws new task parameters, reported in ``info["task_params"
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -36,7 +36,7 @@ class TaskFamilyGymEnv(gym.Env):
         ((2,), (1,))
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(
         self, family: TaskFamily | str = "pendulum", params: Any = None, **family_kwargs: Any

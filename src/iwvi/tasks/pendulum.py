@@ -57,7 +57,9 @@ class ViscousPendulum(TaskFamily):
         max_speed: float = 20.0,
     ) -> None:
         super().__init__(
-            [-max_torque], [max_torque], UniformBox(*zip(viscosity_range), names=self.param_names)
+            [-max_torque],
+            [max_torque],
+            UniformBox(*zip(viscosity_range, strict=True), names=self.param_names),
         )
         center = torch.as_tensor(init_center, dtype=torch.float32)
         half = torch.as_tensor(init_half_width, dtype=torch.float32)

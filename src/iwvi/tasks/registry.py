@@ -61,8 +61,8 @@ def make_family(name: str, variant: str = "paper", **overrides: Any) -> TaskFami
         raise ValueError(f"task={name!r} is unknown; expected one of {available_families()}")
     variants = _VARIANTS[name]
     if variant not in variants:
-        raise ValueError(f"variant={variant!r} for task {name!r}; expected one of {sorted(variants)}")
+        raise ValueError(
+            f"variant={variant!r} for task {name!r}; expected one of {sorted(variants)}"
+        )
     kwargs = {**variants[variant], **overrides}
     return _FAMILIES[name](**kwargs)
-
-

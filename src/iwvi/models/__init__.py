@@ -1,0 +1,21 @@
+"""Model components as TensorDictModules: encoder, decoder, belief, ratio, penalty."""
+
+from iwvi.models.bamdp import BAMDPModel, ModelConfig, aggregate_posterior_gaussian
+from iwvi.models.decoder import GaussianDynamicsNet, LatentDynamicsDecoder, gaussian_log_prob
+from iwvi.models.encoder import AGGREGATIONS, SetEncoder, SetEncoderNet, task_batch
+from iwvi.models.nets import Affine, mlp
+
+__all__ = [
+    "AGGREGATIONS",
+    "Affine",
+    "BAMDPModel",
+    "GaussianDynamicsNet",
+    "LatentDynamicsDecoder",
+    "ModelConfig",
+    "SetEncoder",
+    "SetEncoderNet",
+    "aggregate_posterior_gaussian",
+    "gaussian_log_prob",
+    "mlp",
+    "task_batch",
+]

@@ -1,0 +1,109 @@
+"""The BAMDP model: set encoder q_φ(z|D_m) and latent dynamics decoder P̂_θ(Δs|s, a, z)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+
+from iwvi.models.decoder import GaussianDynamicsNet
+from iwvi.models.encoder import SetEncoderNet
+
+__all__ = ["BAMDPModel", "ModelConfig", "aggregate_posterior_gaussian"]
+
+
+@dataclass
+class ModelConfig:
+    """Sizes of the BAMDP model (SPEC §3)."""
+
+    z_dim: int = 1
+    """latent size: 1 for the pendulum, 2 for the cart-pole"""
+    decoder_hidden: int = 48
+    """width of the decoder's single hidden layer: 48 pendulum, 64 cart-pole"""
+    encoder_hidden: tuple[int, ...] = (32, 32, 32)
+    """hidden widths of the encoder's per-transition net and of its head"""
+    aggregation: str = "sum"
+    """set pooling of the encoder: sum (eq. 11), mean or sqrt (sum / √N)"""
+    normalize_encoder_inputs: bool = False
+    """standardise the encoder's (s, a, Δs) inputs with the training data's statistics"""
+    normalize_decoder_inputs: bool = False
+    """standardise the decoder's (s, a) inputs with the training data's statistics"""
+    min_log_var: float = -8.0
+    """floor of every predicted log variance"""
+
+    def __post_init__(self) -> None:
+        if self.z_dim < 1:
+            raise ValueError(f"model.z_dim={self.z_dim}; expected an integer >= 1")
+        if self.decoder_hidden < 1:
+            raise ValueError(f"model.decoder_hidden={self.decoder_hidden}; expected >= 1")
+
+
+class BAMDPModel(nn.Module):
+    """Encoder and decoder together, with the keys of the offline-data layout.
+
+    Example:
+        >>> from iwvi.data import collect_offline_dataset
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=3, num_transitions=20)
+        >>> model = BAMDPModel(state_dim=2, action_dim=1, config=ModelConfig(z_dim=1))
+        >>> loc, log_var = model.encode(data)
+        >>> loc.shape
+        torch.Size([3, 1])
+    """
+
+    def __init__(self, state_dim: int, action_dim: int, config: ModelConfig | None = None) -> None:
+        super().__init__()
+        self.config = config = config or ModelConfig()
+        self.state_dim, self.action_dim, self.z_dim = state_dim, action_dim, config.z_dim
+        self.encoder = SetEncoderNet(
+            state_dim,
+            action_dim,
+            config.z_dim,
+            config.encoder_hidden,
+            config.aggregation,
+            config.min_log_var,
+        )
+        self.decoder = GaussianDynamicsNet(
+            state_dim, action_dim, config.z_dim, config.decoder_hidden, config.min_log_var
+        )
+
+    @staticmethod
+    def transitions(data: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(s, a, Δs)`` of an offline dataset."""
+        state = data["observation"]
+        return state, data["action"], data["next", "observation"] - state
+
+    @torch.no_grad()
+    def fit_normalization(self, data: TensorDictBase) -> None:
+        """Standardises the networks' inputs with ``data``'s statistics (when configured)."""
+        state, action, delta = self.transitions(data)
+        if self.config.normalize_encoder_inputs:
+            self.encoder.input_norm.fit(torch.cat((state, action, delta), -1))
+        if self.config.normalize_decoder_inputs:
+            self.decoder.input_norm.fit(torch.cat((state, action), -1))
+
+    def encode(
+        self, data: TensorDictBase, mask: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(μ_m, log σ²_m)`` of every task of an ``[M, N]`` dataset."""
+        return self.encoder(*self.transitions(data), mask)
+
+
+def aggregate_posterior_gaussian(
+    loc: torch.Tensor, log_var: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Diagonal Gaussian closest in KL(β⁰ ‖ N) to β⁰ = (1/M) Σ_m N(loc_m, exp(log_var_m)).
+
+    Minimising KL(β⁰ ‖ N) over Gaussians N matches moments: the mean of the mixture and its
+    per-dimension variance ``mean(σ²_m + μ_m²) − mean(μ_m)²``.
+
+    Example:
+        >>> loc, log_var = aggregate_posterior_gaussian(torch.tensor([[-1.0], [1.0]]), torch.zeros(2, 1))
+        >>> loc, log_var.exp()
+        (tensor([0.]), tensor([2.]))
+    """
+    mean = loc.mean(0)
+    var = (log_var.exp() + loc.square()).mean(0) - mean.square()
+    return mean, var.clamp_min(torch.finfo(var.dtype).tiny).log()

@@ -1,0 +1,169 @@
+"""The one early-stopped fitter: every model fit in iwvi (VAE, IW-VAE, ratio, penalty) uses it."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from tqdm.auto import tqdm
+
+__all__ = ["EarlyStoppedFitter", "FitConfig", "FitResult"]
+
+LossFn = Callable[[TensorDictBase], TensorDictBase]
+
+
+@dataclass
+class FitConfig:
+    """Optimisation settings of one early-stopped fit (defaults: SPEC §3, §5, §7)."""
+
+    lr: float = 5e-4
+    """Adam learning rate"""
+    patience: int = 100
+    """epochs without a validation improvement before stopping"""
+    max_epochs: int = 20_000
+    """hard cap on epochs"""
+    tasks_per_step: int | None = None
+    """tasks per gradient step; None puts all training tasks in one step (one step an epoch)"""
+    min_delta: float = 0.0
+    """an improvement must lower the best validation loss by more than this"""
+
+    def __post_init__(self) -> None:
+        for name in ("lr", "patience", "max_epochs"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"fit.{name}={getattr(self, name)}; expected > 0")
+        if self.tasks_per_step is not None and self.tasks_per_step < 1:
+            raise ValueError(f"fit.tasks_per_step={self.tasks_per_step}; expected >= 1 or None")
+
+
+@dataclass
+class FitResult:
+    """What a fit did: the restored best epoch, its validation loss, the curves, the time."""
+
+    best_epoch: int
+    best_valid_loss: float
+    epochs: int
+    seconds: float
+    history: dict[str, list[float]] = field(default_factory=dict)
+
+
+class EarlyStoppedFitter:
+    """Adam on a TorchRL-style loss with early stopping on validation tasks; restores the best.
+
+    ``loss_fn(batch)`` returns a TensorDict whose ``loss_*`` entries are summed and minimised;
+    its other scalar entries are logged as diagnostics. Batches are tensordicts whose first
+    dim indexes tasks; an epoch is one pass over the training tasks in a random order. The
+    validation loss is computed under ``no_grad`` with the same random numbers at every epoch
+    (a fixed seed), so epochs are compared on common noise.
+
+    Args:
+        module: holds the parameters being fitted (those with ``requires_grad``).
+        loss_fn: the loss, e.g. an :class:`~iwvi.objectives.ELBOLoss`.
+        config: a :class:`FitConfig`.
+        name: prefix of the logged scalars (``"vae"``, ``"ratio"``, ...).
+        logger: a ``torchrl.record.loggers.Logger`` or ``None``.
+        progress: show a tqdm bar.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> lin = nn.Linear(1, 1)
+        >>> data = TensorDict(x=torch.randn(40, 1), batch_size=[40])
+        >>> data["y"] = 3 * data["x"]
+        >>> loss = lambda td: TensorDict(loss_mse=(lin(td["x"]) - td["y"]).pow(2).mean())
+        >>> fit = EarlyStoppedFitter(lin, loss, FitConfig(lr=0.1, patience=20), progress=False)
+        >>> result = fit.fit(data[:30], data[30:])
+        >>> result.best_valid_loss < 1e-3
+        True
+    """
+
+    def __init__(
+        self,
+        module: nn.Module,
+        loss_fn: LossFn,
+        config: FitConfig | None = None,
+        name: str = "fit",
+        logger=None,
+        progress: bool = True,
+    ) -> None:
+        self.module, self.loss_fn = module, loss_fn
+        self.config = config or FitConfig()
+        self.name, self.logger, self.progress = name, logger, progress
+        self.params = [p for p in module.parameters() if p.requires_grad]
+        if not self.params:
+            raise ValueError(f"{name}: the module has no trainable parameters")
+        self.optimizer = torch.optim.Adam(self.params, lr=self.config.lr)
+        self.logged_epochs = 0
+
+    @staticmethod
+    def _total(losses: TensorDictBase) -> torch.Tensor:
+        terms = [v for k, v in losses.items() if k.startswith("loss")]
+        if not terms:
+            raise KeyError(f"loss_fn returned no 'loss*' entry: {list(losses.keys())}")
+        return torch.stack(terms).sum()
+
+    @torch.no_grad()
+    def evaluate(self, data: TensorDictBase, seed: int = 0) -> TensorDictBase:
+        """The loss terms on ``data`` with a fixed seed (no gradient)."""
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            return self.loss_fn(data)
+
+    def fit(self, train: TensorDictBase, valid: TensorDictBase, valid_seed: int = 0) -> FitResult:
+        """Runs epochs until the validation loss stops improving, then restores the best state."""
+        cfg = self.config
+        num_tasks = train.batch_size[0]
+        step = cfg.tasks_per_step or num_tasks
+        best = float("inf")
+        best_epoch, best_state = 0, _snapshot(self.module)
+        history: dict[str, list[float]] = {"train_loss": [], "valid_loss": []}
+        start = time.perf_counter()
+        bar = tqdm(
+            range(1, cfg.max_epochs + 1), desc=self.name, disable=not self.progress, leave=False
+        )
+        epoch = 0
+        for epoch in bar:
+            order = torch.randperm(num_tasks, device=train.device)
+            running = torch.zeros((), device=train.device)
+            for begin in range(0, num_tasks, step):
+                batch = train[order[begin : begin + step]]
+                loss = self._total(self.loss_fn(batch))
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                self.optimizer.step()
+                running += loss.detach() * batch.batch_size[0]
+            valid_terms = self.evaluate(valid, valid_seed)
+            valid_loss = float(self._total(valid_terms))
+            train_loss = float(running) / num_tasks
+            history["train_loss"].append(train_loss)
+            history["valid_loss"].append(valid_loss)
+            self._log(train_loss, valid_terms)
+            if valid_loss < best - cfg.min_delta:
+                best, best_epoch, best_state = valid_loss, epoch, _snapshot(self.module)
+            elif epoch - best_epoch >= cfg.patience:
+                break
+            if epoch % 10 == 0:
+                bar.set_postfix(
+                    train=f"{train_loss:.4g}", valid=f"{valid_loss:.4g}", best=best_epoch
+                )
+        bar.close()
+        if best_epoch == 0 and not torch.isfinite(torch.tensor(best)):
+            raise FloatingPointError(f"{self.name}: the validation loss was never finite")
+        self.module.load_state_dict(best_state)
+        return FitResult(best_epoch, best, epoch, time.perf_counter() - start, history)
+
+    def _log(self, train_loss: float, valid_terms: TensorDictBase) -> None:
+        self.logged_epochs += 1
+        if self.logger is None:
+            return
+        step = self.logged_epochs
+        self.logger.log_scalar(f"{self.name}/train_loss", train_loss, step=step)
+        for key, value in valid_terms.items():
+            if value.numel() == 1:
+                self.logger.log_scalar(f"{self.name}/valid_{key}", float(value), step=step)
+
+
+def _snapshot(module: nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
