@@ -1,19 +1,18 @@
-# Main job. Every value here can be overridden on the command line, e.g. `task=cartpole seed=3`.
+# Joint optimisation (Algorithm 2 with Algorithm 3): the main job.
+# Every field of iwvi.config.RunConfig can be overridden, e.g.
+#   python recipes/joint_opt.py task=cartpole seed=3 sac.total_transitions=50000 logger.backend=csv
 defaults:
+  - run_schema
+  - task: pendulum
   - _self_
 
-task: pendulum          # task family: pendulum | cartpole
-variant: paper          # paper (the appendix) | ref (the authors' code)
-seed: 0                 # seeds data collection and everything after it
-device: cpu
-
-data:
-  num_tasks: 100        # M: tasks in the offline data
-  num_transitions: 200  # N: transitions per task (one episode of a uniform-random policy)
-  num_validation: 20    # tasks 0..num_validation-1 validate, the rest train
+name: joint
 
 hydra:
   run:
-    dir: runs/${task}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${run_dir}
+  sweep:
+    dir: runs/multirun
+    subdir: ${name}/${task}/seed${seed}
   job:
     chdir: false

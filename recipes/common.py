@@ -1,0 +1,175 @@
+"""Builders shared by the recipes: config → data, logger, trainer with its hooks."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+from hydra.core.config_store import ConfigStore
+from omegaconf import DictConfig, OmegaConf
+
+from iwvi.config import RunConfig
+from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
+from iwvi.evaluation.figures import (
+    plot_encoding_vs_params,
+    plot_fit_curves,
+    plot_offline_log_ratio,
+    plot_trajectories,
+)
+from iwvi.tasks import make_family
+from iwvi.trainers.joint import JointTrainer
+from iwvi.utils import make_logger
+
+ConfigStore.instance().store(name="run_schema", node=RunConfig)
+
+
+def to_run_config(cfg: DictConfig) -> RunConfig:
+    """The typed config (validated by the dataclasses' checks)."""
+    return OmegaConf.to_object(cfg)
+
+
+_RUNTIME_ONLY = ("progress", "overwrite", "logger")
+
+
+def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:
+    """Creates the run directory; refuses one that holds another config's run."""
+    run_dir = Path(config.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = run_dir / "run_config.yaml"
+    identity = OmegaConf.to_container(cfg, resolve=True)
+    for runtime_only in _RUNTIME_ONLY:  # settings that may change between resumes
+        identity.pop(runtime_only, None)
+    current = OmegaConf.to_yaml(OmegaConf.create(identity))
+    if saved.exists() and saved.read_text() != current and not config.overwrite:
+        raise FileExistsError(
+            f"run_dir {str(run_dir)!r} holds a run with another config ({saved}); "
+            "choose another run_dir, or pass overwrite=true to replace it"
+        )
+    if saved.exists() and saved.read_text() != current:
+        (run_dir / "checkpoint.pt").unlink(missing_ok=True)
+    saved.write_text(current)
+    return run_dir
+
+
+def make_data(config: RunConfig, run_dir: Path):
+    """The offline dataset: loaded from data.path, from the run directory, or collected."""
+    family = make_family(config.task, variant=config.variant)
+    if config.data.path:
+        data, _ = load_dataset(config.data.path, family)
+        return family, data
+    path = run_dir / "offline_data"
+    if path.exists():
+        data, _ = load_dataset(path, family)
+        return family, data
+    data = collect_offline_dataset(
+        family,
+        num_tasks=config.data.num_tasks,
+        num_transitions=config.data.num_transitions,
+        seed=config.seed,
+        device=config.device,
+    )
+    save_dataset(
+        data, path, info={"task": config.task, "variant": config.variant, "seed": config.seed}
+    )
+    return family, data
+
+
+def register_figure_hooks(trainer: JointTrainer, run_dir: Path, logger) -> None:
+    """PNG figures after each fit, ratio fit and evaluation, and the learning curves at the end."""
+    figures = run_dir / "figures"
+
+    def log_image(name: str, path: Path) -> None:
+        if logger is not None:
+            logger.log_image(name, path, step=trainer.completed)
+
+    def encoding(tr: JointTrainer, phase) -> None:
+        params = tr.data["task_params"][:, 0]
+        tag = phase.name.replace("/", "_")
+        path = plot_encoding_vs_params(
+            tr.task_loc,
+            params,
+            tr.family.param_names,
+            figures / f"{tag}_mu_vs_params.png",
+            title=f"{phase.name}: encoder mean vs true parameters",
+        )
+        log_image("figures/mu_vs_params", path)
+
+    def log_ratio(tr: JointTrainer, phase) -> None:
+        tag = phase.name.replace("/", "_")
+        path = plot_offline_log_ratio(
+            tr.data["observation"],
+            tr.ratio_weight.log(),
+            figures / f"{tag}_log_w.png",
+            title=f"{phase.name}: log ŵ on the offline data",
+        )
+        log_image("figures/log_w", path)
+
+    def trajectories(tr: JointTrainer, phase) -> None:
+        states = tr.last_evaluation.rollout["observation"]
+        tag = phase.name.replace("/", "_")
+        path = plot_trajectories(
+            states,
+            tr.family.state_names,
+            figures / f"{tag}_trajectories.png",
+            title=f"{phase.name}: real trajectories (return {tr.last_evaluation.mean:.2f})",
+        )
+        log_image("figures/trajectories", path)
+
+    def curves(tr: JointTrainer, phase) -> None:
+        path = plot_fit_curves(tr.results.get("curves", {}), figures / "learning_curves.png")
+        log_image("figures/learning_curves", path)
+
+    trainer.register_op("post_model_fit", encoding)
+    trainer.register_op("post_ratio_fit", log_ratio)
+    trainer.register_op("post_evaluation", trajectories)
+    trainer.register_op("post_train", curves)
+
+
+def register_progress_hooks(trainer: JointTrainer) -> None:
+    """One line per finished phase on stdout."""
+
+    def report(tr: JointTrainer, phase) -> None:
+        seconds = tr.results["phases"].get(phase.name, {}).get("seconds", float("nan"))
+        extra = ""
+        if phase.name.endswith("evaluation"):
+            extra = f"  return {tr.last_evaluation.mean:.2f} ± {tr.last_evaluation.stderr:.2f}"
+        print(
+            f"[{tr.completed}/{len(tr.phases)}] {phase.name} done in {seconds:.1f}s{extra}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    trainer.register_op("on_checkpoint", report)
+
+
+def run(cfg: DictConfig) -> dict:
+    """The whole job of recipes/joint_opt.py and recipes/two_stage.py."""
+    torch.set_num_threads(1)
+    config = to_run_config(cfg)
+    run_dir = prepare_run_dir(config, cfg)
+    logger = make_logger(
+        config.logger.backend,
+        run_dir,
+        f"{config.name}_{config.task}_seed{config.seed}",
+        project=config.logger.project,
+        mode=config.logger.mode,
+    )
+    if logger is not None:
+        logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
+    torch.manual_seed(config.seed)
+    family, data = make_data(config, run_dir)
+    trainer = JointTrainer(config, family, data, run_dir, logger)
+    register_progress_hooks(trainer)
+    register_figure_hooks(trainer, run_dir, logger)
+    results = trainer.train()
+    summary = {
+        k: results[k]
+        for k in ("two_stage_return", "joint_return", "paired_difference", "total_seconds")
+        if k in results
+    }
+    summary["bounds"] = {k: v["mean"] for k, v in results.get("bounds", {}).items()}
+    print(json.dumps(summary, indent=2))
+    print(f"results: {run_dir / 'results.json'}")
+    return results

@@ -1,0 +1,6 @@
+# @package _global_
+# Cart-pole swing-up (SPEC §1, §3): z_dim 2, decoder hidden 64.
+task: cartpole
+model:
+  z_dim: 2
+  decoder_hidden: 64

@@ -1,0 +1,222 @@
+"""One typed configuration for a run: every hyperparameter with the paper's value as default.
+
+The Hydra YAML files under ``recipes/config`` are views of these dataclasses (registered as
+structured configs), so a typo or a wrong type in an override fails before any work starts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from iwvi.models.bamdp import ModelConfig
+from iwvi.planning.config import SACConfig
+from iwvi.trainers.fitting import FitConfig
+
+__all__ = [
+    "BeliefConfig",
+    "BoundsConfig",
+    "DataConfig",
+    "EvalConfig",
+    "JointConfig",
+    "LoggerConfig",
+    "PenaltyConfig",
+    "RatioConfig",
+    "RunConfig",
+]
+
+
+def _require(ok: bool, field_name: str, value, expected: str) -> None:
+    if not ok:
+        raise ValueError(f"{field_name}={value!r}; expected {expected}")
+
+
+@dataclass
+class DataConfig:
+    """Offline data (SPEC §2)."""
+
+    num_tasks: int = 100
+    """M: tasks in the offline data"""
+    num_transitions: int = 200
+    """N: transitions per task (one episode of the behaviour policy)"""
+    num_validation: int = 20
+    """tasks 0..num_validation-1 validate every fit; the rest train"""
+    path: str | None = None
+    """load this saved dataset instead of collecting one"""
+
+    def __post_init__(self) -> None:
+        _require(self.num_tasks >= 2, "data.num_tasks", self.num_tasks, ">= 2")
+        _require(self.num_transitions >= 1, "data.num_transitions", self.num_transitions, ">= 1")
+        _require(
+            1 <= self.num_validation < self.num_tasks,
+            "data.num_validation",
+            self.num_validation,
+            f"in [1, num_tasks={self.num_tasks})",
+        )
+
+
+@dataclass
+class BeliefConfig:
+    """The online belief updater (SPEC §4)."""
+
+    kind: str = "grid"
+    """grid (exact posterior on a grid, then a Gaussian fit), filter (one Gaussian
+    filter/Laplace step per transition) or variational (the faithful update, warm-started)"""
+    grid_size: int | None = None
+    """grid points per latent dimension; None: 64 for z_dim 1, 16 for z_dim 2, 8 for z_dim 3"""
+    grid_span: float = 4.0
+    """the grid covers prior_loc ± grid_span · prior_std"""
+    iterations: int = 2
+    """optimiser steps per transition (variational and filter beliefs)"""
+
+    def __post_init__(self) -> None:
+        kinds = ("grid", "filter", "variational")
+        _require(self.kind in kinds, "belief.kind", self.kind, f"one of {kinds}")
+        if self.grid_size is not None:
+            _require(self.grid_size >= 2, "belief.grid_size", self.grid_size, ">= 2 or None")
+        _require(self.grid_span > 0, "belief.grid_span", self.grid_span, "> 0")
+        _require(self.iterations >= 1, "belief.iterations", self.iterations, ">= 1")
+
+
+@dataclass
+class PenaltyConfig:
+    """Penalty model û and κ̃ (SPEC §5)."""
+
+    c: float = 0.1
+    """c of κ̃ = c(1−γ) / (2√(ℓ̃ − h̃_min))"""
+    hidden: tuple[int, ...] = (16, 16, 16)
+    """hidden widths of û (tanh)"""
+    divergence_reward: float = -200.0
+    """reward of a simulated step that leaves 2× the offline state range (and ends it)"""
+    state_bound_factor: float = 2.0
+    """simulated states are bounded by this factor × the largest offline |s|"""
+    fit: FitConfig = field(default_factory=FitConfig)
+    """optimisation of û"""
+
+    def __post_init__(self) -> None:
+        _require(self.c >= 0, "penalty.c", self.c, ">= 0")
+        _require(
+            self.state_bound_factor > 0,
+            "penalty.state_bound_factor",
+            self.state_bound_factor,
+            "> 0",
+        )
+
+
+@dataclass
+class RatioConfig:
+    """Density-ratio model ŵ and its simulated data (SPEC §7)."""
+
+    hidden: tuple[int, ...] = (32, 32, 32)
+    """hidden widths of ŵ (tanh)"""
+    clamp: tuple[float, float] = (1e-8, 1e8)
+    """output range of ŵ"""
+    oversample: int = 4
+    """sub-envs per task when collecting simulated data (oversample × horizon > 3N kept N)"""
+    fit: FitConfig = field(default_factory=FitConfig)
+    """optimisation of ŵ"""
+
+    def __post_init__(self) -> None:
+        _require(self.oversample >= 1, "ratio.oversample", self.oversample, ">= 1")
+        lo, hi = self.clamp
+        _require(0 < lo < hi, "ratio.clamp", self.clamp, "0 < low < high")
+
+
+@dataclass
+class JointConfig:
+    """The MM loop: Algorithm 2 (outer) with Algorithm 3 (inner) (SPEC §7)."""
+
+    outer_iterations: int = 2
+    """1 = two-stage; 2 = two-stage, then importance-weighted VI and re-planning"""
+    iw_iterations: int = 5
+    """iterations of Algorithm 3 inside each outer iteration after the first"""
+    alpha: float = 0.2
+    """weights ŵ^α in the weighted ELBO"""
+    kl_weight: float = 1.0
+    """ν, the weight of KL(q ‖ p)"""
+    warm_start_policy: bool = True
+    """start each planning phase from the previous policy"""
+
+    def __post_init__(self) -> None:
+        _require(
+            self.outer_iterations >= 1, "joint.outer_iterations", self.outer_iterations, ">= 1"
+        )
+        _require(self.iw_iterations >= 1, "joint.iw_iterations", self.iw_iterations, ">= 1")
+        _require(0 <= self.alpha <= 1, "joint.alpha", self.alpha, "in [0, 1]")
+        _require(self.kl_weight >= 0, "joint.kl_weight", self.kl_weight, ">= 0")
+
+
+@dataclass
+class EvalConfig:
+    """Evaluation in the real BAMDP (SPEC §8)."""
+
+    num_tasks: int = 100
+    """freshly sampled tasks"""
+    seed_offset: int = 10_000
+    """evaluation tasks are drawn with seed + seed_offset (paired across methods)"""
+    gamma: float = 0.99
+    """discount of the reported return"""
+
+    def __post_init__(self) -> None:
+        _require(self.num_tasks >= 1, "eval.num_tasks", self.num_tasks, ">= 1")
+        _require(0 < self.gamma <= 1, "eval.gamma", self.gamma, "in (0, 1]")
+
+
+@dataclass
+class BoundsConfig:
+    """Reference policies evaluated like the methods, to read results as a fraction of the gap."""
+
+    random: bool = True
+    """evaluate a uniform-random policy"""
+    oracle: bool = False
+    """train and evaluate SAC in the real family with the true parameters in its state"""
+    oracle_transitions: int = 100_000
+    """SAC budget of the oracle"""
+
+
+@dataclass
+class LoggerConfig:
+    """Where scalars and figures go (torchrl.record.loggers)."""
+
+    backend: str = "wandb"
+    """wandb (offline unless WANDB_MODE says otherwise), csv or none"""
+    project: str = "iwvi"
+    """wandb project"""
+    mode: str = "offline"
+    """wandb mode: offline, online or disabled"""
+
+    def __post_init__(self) -> None:
+        backends = ("wandb", "csv", "none")
+        _require(self.backend in backends, "logger.backend", self.backend, f"one of {backends}")
+
+
+@dataclass
+class RunConfig:
+    """A whole run of the joint (or, with one outer iteration, two-stage) method."""
+
+    name: str = "joint"
+    """method name used in the run directory: joint or two_stage"""
+    task: str = "pendulum"
+    """task family name (pendulum, cartpole, or one registered by the user)"""
+    variant: str = "paper"
+    """paper (the appendix) or ref (the authors' code) settings of the family"""
+    seed: int = 0
+    """seeds data collection, every fit, planning and evaluation"""
+    device: str = "cpu"
+    """torch device of every model and env"""
+    run_dir: str = "runs/${name}/${task}/seed${seed}"
+    """artefacts, checkpoints and logs; a rerun of the same command resumes here"""
+    overwrite: bool = False
+    """allow starting afresh in a run_dir that holds another config's artefacts"""
+    progress: bool = True
+    """tqdm bars"""
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    vae_fit: FitConfig = field(default_factory=FitConfig)
+    belief: BeliefConfig = field(default_factory=BeliefConfig)
+    penalty: PenaltyConfig = field(default_factory=PenaltyConfig)
+    ratio: RatioConfig = field(default_factory=RatioConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    joint: JointConfig = field(default_factory=JointConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    bounds: BoundsConfig = field(default_factory=BoundsConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
