@@ -47,17 +47,20 @@ def model_nll(
     num_samples: int = 16,
     seed: int = 0,
 ) -> torch.Tensor:
-    """ℓ̃: the per-transition model loss ``mean_{m,n} E_{z~q_m}[w · (−log P̂)]`` (eqs. 6, 13).
+    """ℓ̃: the per-transition model loss ``E_{z~q_m}[Σ w · (−log P̂) / Σ w]`` (eqs. 6, 13).
 
-    ``weight`` ``[M, N]`` is the importance weight (``ŵ``, α = 1, in the joint iterations);
-    the expectation over ``z`` uses ``num_samples`` draws from a seeded generator.
+    ``weight`` ``[M, N]`` is the importance weight (``ŵ``, α = 1, in the joint iterations),
+    self-normalised so that ℓ̃ is a weighted mean of per-transition losses and therefore never
+    below h̃_min (an estimated ŵ need not average to 1 on the offline data); unweighted, it is
+    the plain mean. The expectation over ``z`` uses ``num_samples`` draws from a seeded
+    generator.
     """
     generator = torch.Generator(device=task_loc.device).manual_seed(seed)
     total = torch.zeros((), device=task_loc.device)
     for _ in range(num_samples):
         noise = torch.randn(task_loc.shape, generator=generator, device=task_loc.device)
         nll = transition_nll(model, data, task_loc + noise * (0.5 * task_log_var).exp())
-        total = total + (nll if weight is None else nll * weight).mean()
+        total = total + (nll.mean() if weight is None else (nll * weight).sum() / weight.sum())
     return total / num_samples
 
 

@@ -103,11 +103,13 @@ class JointTrainer:
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
         self.device = torch.device(config.device)
         s_dim, a_dim, z_dim = family.state_dim, family.action_dim, config.model.z_dim
-        self.model = BAMDPModel(s_dim, a_dim, config.model).to(self.device)
-        self.penalty = PenaltyModel(s_dim, a_dim, z_dim, config.penalty.hidden).to(self.device)
-        self.ratio = DensityRatioModel(
-            s_dim, a_dim, z_dim, config.ratio.hidden, tuple(config.ratio.clamp)
-        ).to(self.device)
+        with torch.random.fork_rng(devices=[]):  # initial weights depend on the seed alone
+            torch.manual_seed(config.seed)
+            self.model = BAMDPModel(s_dim, a_dim, config.model).to(self.device)
+            self.penalty = PenaltyModel(s_dim, a_dim, z_dim, config.penalty.hidden).to(self.device)
+            self.ratio = DensityRatioModel(
+                s_dim, a_dim, z_dim, config.ratio.hidden, tuple(config.ratio.clamp)
+            ).to(self.device)
         self.state_bound = offline_state_bound(self.data, config.penalty.state_bound_factor)
         self.task_loc = self.task_log_var = None
         self.prior_loc = self.prior_log_var = None

@@ -1,0 +1,231 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from iwvi.config import (
+    BoundsConfig,
+    DataConfig,
+    EvalConfig,
+    JointConfig,
+    PenaltyConfig,
+    RatioConfig,
+    RunConfig,
+)
+from iwvi.data import collect_offline_dataset
+from iwvi.models import ModelConfig
+from iwvi.planning.config import SACConfig
+from iwvi.tasks import make_family
+from iwvi.trainers import FitConfig
+from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from iwvi.trainers.joint import HOOK_POINTS, JointTrainer
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def tiny_config(task: str = "pendulum", outer: int = 2, oracle: bool = False) -> RunConfig:
+    fit = FitConfig(patience=3, max_epochs=8)
+    return RunConfig(
+        task=task,
+        data=DataConfig(num_tasks=6, num_transitions=30, num_validation=2),
+        model=ModelConfig(z_dim=1 if task == "pendulum" else 2, decoder_hidden=16),
+        vae_fit=fit,
+        penalty=PenaltyConfig(fit=fit),
+        ratio=RatioConfig(fit=fit, oversample=2),
+        sac=SACConfig(
+            hidden=(16, 16), batch_size=16, warmup_transitions=40, total_transitions=80, num_envs=4
+        ),
+        joint=JointConfig(outer_iterations=outer, iw_iterations=2),
+        eval=EvalConfig(num_tasks=4),
+        bounds=BoundsConfig(random=True, oracle=oracle, oracle_transitions=80),
+        progress=False,
+    )
+
+
+def make_trainer(config: RunConfig, run_dir) -> JointTrainer:
+    family = make_family(config.task)
+    data = collect_offline_dataset(
+        family, config.data.num_tasks, config.data.num_transitions, seed=0
+    )
+    return JointTrainer(config, family, data, run_dir)
+
+
+@pytest.mark.parametrize("task", ["pendulum", "cartpole"])
+def test_full_trainer_smoke(task, tmp_path):
+    trainer = make_trainer(tiny_config(task, oracle=True), tmp_path)
+    seen = []
+    for point in HOOK_POINTS:
+        trainer.register_op(point, lambda tr, phase, point=point: seen.append((point, phase.name)))
+    results = trainer.train()
+    names = [p.name for p in trainer.phases]
+    assert names[:5] == ["bounds", "it1/vae", "it1/penalty", "it1/planning", "it1/evaluation"]
+    assert "it2/iw1/ratio" in names and names[-1] == "it2/evaluation"
+    assert {"two_stage_return", "joint_return", "paired_difference"} <= results.keys()
+    assert len(results["iterations"]["2"]["eval"]["per_task"]) == 4
+    assert {"random", "oracle"} <= results["bounds"].keys()
+    assert 0 < results["iterations"]["1"]["kappa"] < 1
+    # every hook point fired, with the right phases
+    assert ("post_ratio_fit", "it2/iw0/ratio") in seen
+    assert ("post_model_fit", "it2/iw1/vae") in seen
+    assert ("post_evaluation", "it2/evaluation") in seen
+    assert sum(point == "on_checkpoint" for point, _ in seen) == len(names)
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    assert on_disk["joint_return"] == results["joint_return"]
+
+
+def test_two_stage_is_one_outer_iteration(tmp_path):
+    trainer = make_trainer(tiny_config(outer=1), tmp_path)
+    results = trainer.train()
+    assert [p.name for p in trainer.phases][-1] == "it1/evaluation"
+    assert "two_stage_return" in results and "joint_return" not in results
+
+
+class Interrupt(Exception):
+    pass
+
+
+def test_resume_after_interruption_gives_the_same_result(tmp_path):
+    reference = make_trainer(tiny_config(), tmp_path / "ref").train()
+    interrupted = make_trainer(tiny_config(), tmp_path / "run")
+
+    def stop(tr, phase):
+        if phase.name == "it2/iw1/ratio":
+            raise Interrupt
+
+    interrupted.register_op("pre_phase", stop)
+    with pytest.raises(Interrupt):
+        interrupted.train()
+    state = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert state["phase_names"][state["completed"] - 1] == "it2/iw0/vae"
+    resumed = make_trainer(tiny_config(), tmp_path / "run")
+    ran = []
+    resumed.register_op("pre_phase", lambda tr, phase: ran.append(phase.name))
+    results = resumed.train()
+    assert ran[0] == "it2/iw1/ratio"  # finished phases were not redone
+    for it in ("1", "2"):
+        assert (
+            results["iterations"][it]["eval"]["per_task"]
+            == (reference["iterations"][it]["eval"]["per_task"])
+        )
+    assert results["joint_return"] == reference["joint_return"]
+
+
+def test_same_seed_is_bit_identical(tmp_path):
+    a = make_trainer(tiny_config(outer=1), tmp_path / "a")
+    b = make_trainer(tiny_config(outer=1), tmp_path / "b")
+    ra, rb = a.train(), b.train()
+    assert ra["iterations"]["1"]["eval"]["per_task"] == rb["iterations"]["1"]["eval"]["per_task"]
+    for (ka, va), (kb, vb) in zip(
+        a.model.state_dict().items(), b.model.state_dict().items(), strict=True
+    ):
+        assert ka == kb and torch.equal(va, vb)
+
+
+def test_checkpoint_corruption_is_detected(tmp_path):
+    path = save_checkpoint({"x": torch.arange(10)}, tmp_path / "c.pt")
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])  # truncated
+    with pytest.raises(CheckpointError, match="corrupted or truncated"):
+        load_checkpoint(path)
+    path.write_bytes(raw[:-1] + bytes([raw[-1] ^ 1]))  # one flipped bit
+    with pytest.raises(CheckpointError, match="corrupted or truncated"):
+        load_checkpoint(path)
+    (tmp_path / "c.pt.sha256").unlink()
+    with pytest.raises(CheckpointError, match="missing"):
+        load_checkpoint(path)
+
+
+def test_corrupted_run_checkpoint_is_reported_not_loaded(tmp_path):
+    trainer = make_trainer(tiny_config(outer=1), tmp_path)
+
+    def stop(tr, phase):
+        if phase.name == "it1/penalty":
+            raise Interrupt
+
+    trainer.register_op("pre_phase", stop)
+    with pytest.raises(Interrupt):
+        trainer.train()
+    ckpt = tmp_path / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:100])
+    with pytest.raises(CheckpointError):
+        make_trainer(tiny_config(outer=1), tmp_path).train()
+
+
+def test_unknown_hook_point_rejected(tmp_path):
+    trainer = make_trainer(tiny_config(outer=1), tmp_path)
+    with pytest.raises(ValueError, match="hook point 'after_everything'"):
+        trainer.register_op("after_everything", lambda tr, p: None)
+
+
+TINY_OVERRIDES = [
+    "data.num_tasks=6",
+    "data.num_transitions=30",
+    "data.num_validation=2",
+    "model.decoder_hidden=16",
+    "vae_fit.patience=3",
+    "vae_fit.max_epochs=8",
+    "penalty.fit.patience=3",
+    "penalty.fit.max_epochs=8",
+    "ratio.fit.patience=3",
+    "ratio.fit.max_epochs=8",
+    "ratio.oversample=2",
+    "sac.hidden=[16,16]",
+    "sac.batch_size=16",
+    "sac.warmup_transitions=40",
+    "sac.total_transitions=400",
+    "sac.num_envs=4",
+    "joint.iw_iterations=2",
+    "eval.num_tasks=4",
+    "logger.backend=csv",
+    "progress=false",
+]
+
+
+def _recipe(run_dir, *extra):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, str(REPO / "recipes" / "joint_opt.py"), f"run_dir={run_dir}"]
+    return cmd + TINY_OVERRIDES + list(extra), env
+
+
+@pytest.mark.slow
+def test_recipe_kill_9_and_resume_matches_uninterrupted(tmp_path):
+    cmd, env = _recipe(tmp_path / "ref")
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    reference = json.loads((tmp_path / "ref" / "results.json").read_text())
+
+    cmd, env = _recipe(tmp_path / "run")
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ckpt = tmp_path / "run" / "checkpoint.pt"
+    deadline = time.time() + 120
+    while time.time() < deadline:  # kill once some phases are checkpointed
+        if ckpt.exists():
+            try:
+                if load_checkpoint(ckpt)["completed"] >= 5:
+                    break
+            except CheckpointError:
+                pass
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (tmp_path / "run" / "results.json").exists()
+    done_before = load_checkpoint(ckpt)["completed"]
+    assert 5 <= done_before < 12
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    resumed = json.loads((tmp_path / "run" / "results.json").read_text())
+    for it in ("1", "2"):
+        assert resumed["iterations"][it]["eval"] == reference["iterations"][it]["eval"]
+
+
+@pytest.mark.slow
+def test_recipe_refuses_a_run_dir_of_another_config(tmp_path):
+    cmd, env = _recipe(tmp_path / "run", "joint.outer_iterations=1")
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    cmd, env = _recipe(tmp_path / "run", "joint.outer_iterations=1", "seed=5")
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    assert out.returncode != 0 and "holds a run with another config" in out.stderr
