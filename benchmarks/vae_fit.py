@@ -4,7 +4,7 @@ Compares, in one run, encoder variants (aggregation, input normalisation) and ba
 training tasks in one step against one task per step (the authors' way), plus a decoder
 without a latent as the floor the latent must beat.
 
-    python benchmarks/vae_fit.py [--variants sum,sum-norm,...] [--per-task]
+    python benchmarks/vae_fit.py [--runs sum-encnorm:8,sum-encnorm:1]
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import json
 import time
 
 import torch
+from tensordict import TensorDict
 
 from iwvi.data import collect_offline_dataset, split_tasks
 from iwvi.evaluation import spearman
@@ -22,13 +23,17 @@ from iwvi.tasks import make_family
 from iwvi.trainers import EarlyStoppedFitter, FitConfig, fit_vae
 
 VARIANTS = {
-    "sum": ModelConfig(aggregation="sum"),
+    "sum": ModelConfig(aggregation="sum", normalize_encoder_inputs=False),
     "sum-encnorm": ModelConfig(aggregation="sum", normalize_encoder_inputs=True),
     "mean-encnorm": ModelConfig(aggregation="mean", normalize_encoder_inputs=True),
     "sum-norm": ModelConfig(
         aggregation="sum", normalize_encoder_inputs=True, normalize_decoder_inputs=True
     ),
 }
+"""Encoder variants; ``sum-encnorm`` is the default ModelConfig."""
+
+DEFAULT_RUNS = "sum:8,sum-encnorm:80,sum-encnorm:8"
+"""``variant:tasks_per_step`` pairs run by default (add ``sum-encnorm:1`` for the authors' way)."""
 
 
 @torch.no_grad()
@@ -63,31 +68,24 @@ def run_variant(name, cfg, train, valid, data, tasks_per_step, seed):
     }
 
 
-def no_latent_nll(train, valid, seed, normalize):
-    """A decoder fitted with z fixed at 0: what the latent has to beat."""
+def no_latent_nll(train, valid, seed) -> float:
+    """Validation NLL of a decoder fitted with z fixed at 0: what the latent has to beat."""
     torch.manual_seed(seed)
-    model = BAMDPModel(2, 1, ModelConfig(normalize_decoder_inputs=normalize))
-    model.fit_normalization(train)
+    model = BAMDPModel(2, 1)
     decoder = model.decoder
 
     def loss(td):
         s, a, d = model.transitions(td)
         z = torch.zeros(*s.shape[:-1], 1)
-        return {"loss_nll": -decoder.log_prob(s, a, z, d).mean()}
+        return TensorDict(loss_nll=-decoder.log_prob(s, a, z, d).mean())
 
-    from tensordict import TensorDict
-
-    fitter = EarlyStoppedFitter(
-        decoder, lambda td: TensorDict(loss(td)), FitConfig(), progress=False
-    )
-    fitter.fit(train, valid)
+    EarlyStoppedFitter(decoder, loss, FitConfig(), progress=False).fit(train, valid)
     return one_step_nll(model, valid, torch.zeros(valid.batch_size[0], 1))
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--variants", default=",".join(VARIANTS))
-    parser.add_argument("--per-task", action="store_true", help="also fit one task per step")
+    parser.add_argument("--runs", default=DEFAULT_RUNS, help="variant:tasks_per_step,...")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -95,13 +93,12 @@ def main(argv=None) -> dict:
     data = collect_offline_dataset(family, seed=args.seed)
     train, valid = split_tasks(data, 20)
     rows = []
-    for name in args.variants.split(","):
-        rows.append(run_variant(name, VARIANTS[name], train, valid, data, None, args.seed))
-        print(json.dumps(rows[-1]), flush=True)
-        if args.per_task:
-            rows.append(run_variant(name, VARIANTS[name], train, valid, data, 1, args.seed))
-            print(json.dumps(rows[-1]), flush=True)
-    floor = {n: round(no_latent_nll(train, valid, args.seed, n), 4) for n in (False, True)}
+    for spec in args.runs.split(","):
+        name, tasks_per_step = spec.split(":")
+        row = run_variant(name, VARIANTS[name], train, valid, data, int(tasks_per_step), args.seed)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    floor = round(no_latent_nll(train, valid, args.seed), 4)
     print(json.dumps({"no_latent_valid_nll": floor}))
     return {"rows": rows, "no_latent_valid_nll": floor}
 

@@ -26,7 +26,7 @@ class ModelConfig:
     """hidden widths of the encoder's per-transition net and of its head"""
     aggregation: str = "sum"
     """set pooling of the encoder: sum (eq. 11), mean or sqrt (sum / √N)"""
-    normalize_encoder_inputs: bool = False
+    normalize_encoder_inputs: bool = True
     """standardise the encoder's (s, a, Δs) inputs with the training data's statistics"""
     normalize_decoder_inputs: bool = False
     """standardise the decoder's (s, a) inputs with the training data's statistics"""

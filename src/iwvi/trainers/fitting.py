@@ -26,8 +26,8 @@ class FitConfig:
     """epochs without a validation improvement before stopping"""
     max_epochs: int = 20_000
     """hard cap on epochs"""
-    tasks_per_step: int | None = None
-    """tasks per gradient step; None puts all training tasks in one step (one step an epoch)"""
+    tasks_per_step: int | None = 8
+    """tasks per gradient step (the authors' code: 1); None puts all training tasks in one step"""
     min_delta: float = 0.0
     """an improvement must lower the best validation loss by more than this"""
 

@@ -1,0 +1,1 @@
+"""Side-by-side speed measurements (not tests): ``python -m benchmarks``."""
