@@ -32,8 +32,8 @@ VARIANTS = {
 }
 """Encoder variants; ``sum-encnorm`` is the default ModelConfig."""
 
-DEFAULT_RUNS = "sum:8,sum-encnorm:80,sum-encnorm:8"
-"""``variant:tasks_per_step`` pairs run by default (add ``sum-encnorm:1`` for the authors' way)."""
+DEFAULT_RUNS = "sum:4,sum-encnorm:80,sum-encnorm:4,sum-encnorm:1"
+"""``variant:tasks_per_step`` pairs run by default (``sum-encnorm:1`` is the authors' way)."""
 
 
 @torch.no_grad()

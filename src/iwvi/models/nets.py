@@ -47,11 +47,16 @@ class Affine(nn.Module):
         self.register_buffer("scale", torch.ones(dim))
 
     @torch.no_grad()
-    def fit(self, x: torch.Tensor, min_scale: float = 1e-6) -> None:
-        """Sets ``loc``/``scale`` to the mean/std of ``x`` over all leading dims."""
+    def fit(self, x: torch.Tensor, min_scale: float = 1e-3) -> None:
+        """Sets ``loc``/``scale`` to the mean/std of ``x`` over all leading dims.
+
+        A dimension whose std is below ``min_scale`` (a constant input) keeps scale 1, so
+        tiny fluctuations around it are not blown up.
+        """
         flat = x.reshape(-1, x.shape[-1])
+        std = flat.std(0)
         self.loc.copy_(flat.mean(0))
-        self.scale.copy_(flat.std(0).clamp_min(min_scale))
+        self.scale.copy_(torch.where(std > min_scale, std, torch.ones_like(std)))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.loc) / self.scale

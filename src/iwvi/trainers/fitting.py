@@ -26,7 +26,7 @@ class FitConfig:
     """epochs without a validation improvement before stopping"""
     max_epochs: int = 20_000
     """hard cap on epochs"""
-    tasks_per_step: int | None = 8
+    tasks_per_step: int | None = 4
     """tasks per gradient step (the authors' code: 1); None puts all training tasks in one step"""
     min_delta: float = 0.0
     """an improvement must lower the best validation loss by more than this"""

@@ -1,0 +1,77 @@
+import pytest
+import torch
+from torchrl.envs.utils import RandomPolicy, check_env_specs
+
+from iwvi.data import collect_offline_dataset
+from iwvi.envs import BeliefTransform
+from iwvi.evaluation import discounted_returns, evaluate_in_real_bamdp, make_evaluation_env
+from iwvi.evaluation.controllers import pendulum_swing_up_policy
+from iwvi.models import BAMDPModel
+from iwvi.models.belief import GridBelief
+from iwvi.tasks import ViscousPendulum
+
+
+def test_discounted_returns():
+    reward = torch.tensor([[1.0, 1.0, 1.0], [0.0, 0.0, 2.0]]).unsqueeze(-1)
+    torch.testing.assert_close(discounted_returns(reward, 0.5), torch.tensor([1.75, 0.5]))
+
+
+def test_same_seed_same_numbers_and_paired_tasks():
+    family = ViscousPendulum()
+    policy = pendulum_swing_up_policy()
+    a = evaluate_in_real_bamdp(family, policy, num_tasks=20, seed=3)
+    b = evaluate_in_real_bamdp(family, policy, num_tasks=20, seed=3)
+    assert torch.equal(a.per_task, b.per_task)
+    random = RandomPolicy(make_evaluation_env(family, 20).action_spec)
+    r1 = evaluate_in_real_bamdp(family, random, num_tasks=20, seed=3)
+    r2 = evaluate_in_real_bamdp(family, random, num_tasks=20, seed=3)
+    assert torch.equal(r1.per_task, r2.per_task)
+    assert torch.equal(r1.task_params, a.task_params)  # paired: the same tasks for both
+    other = evaluate_in_real_bamdp(family, policy, num_tasks=20, seed=4)
+    assert not torch.equal(other.task_params, a.task_params)
+
+
+def test_a_swing_up_controller_beats_random_and_the_bounds_make_sense():
+    family = ViscousPendulum()
+    env = make_evaluation_env(family, 100)
+    random = evaluate_in_real_bamdp(family, RandomPolicy(env.action_spec), num_tasks=100)
+    controller = evaluate_in_real_bamdp(family, pendulum_swing_up_policy(), num_tasks=100)
+    assert controller.mean > random.mean + 30
+    ceiling = 0.0
+    floor = -(1 - 0.99**200) / (1 - 0.99)  # reward −1 at every step
+    assert floor <= random.mean < controller.mean <= ceiling
+    # a policy that never swings up scores about −86.6 (SPEC §8)
+    assert -88 < random.mean < -78
+
+
+def test_evaluation_with_online_belief():
+    family = ViscousPendulum()
+    data = collect_offline_dataset(family, num_tasks=4, num_transitions=20)
+    model = BAMDPModel(2, 1)
+    belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=16)
+    result = evaluate_in_real_bamdp(
+        family, pendulum_swing_up_policy(), belief, num_tasks=5, keep_rollout=True
+    )
+    traj = result.rollout
+    assert traj["belief", "loc"].shape == (5, 200, 1)
+    assert not torch.equal(traj["next", "belief", "loc"][:, -1], traj["belief", "loc"][:, 0])
+    env = make_evaluation_env(family, 3, belief=belief)
+    assert isinstance(env.transform, BeliefTransform)
+    check_env_specs(env)
+    assert data.batch_size == (4, 20)
+
+
+@pytest.mark.slow
+def test_oracle_sac_beats_random():
+    from iwvi.planning import SACConfig, SACPlanner
+    from iwvi.tasks import TaskFamilyEnv
+
+    family = ViscousPendulum()
+    env = TaskFamilyEnv(family, batch_size=[8])
+    cfg = SACConfig(hidden=(128, 128), warmup_transitions=2000, total_transitions=40000, num_envs=8)
+    oracle = SACPlanner(env, cfg, obs_keys=("observation", "task_params"))
+    oracle.train(progress=False)
+    random = RandomPolicy(make_evaluation_env(family, 50).action_spec)
+    r = evaluate_in_real_bamdp(family, random, num_tasks=50)
+    o = evaluate_in_real_bamdp(family, oracle.policy, num_tasks=50)
+    assert o.mean > r.mean + 10
