@@ -20,7 +20,7 @@ def test_kappa_on_hand_computed_values():
     assert kappa(2.0, 1.0, c=0.0) == 0.0
     with pytest.raises(ValueError, match="not above h_min"):
         kappa(1.0, 1.0)
-    with pytest.raises(ValueError, match="c=-0.1"):
+    with pytest.raises(ValueError, match=r"c=-0\.1"):
         kappa(2.0, 1.0, c=-0.1)
 
 
