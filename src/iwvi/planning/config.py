@@ -1,0 +1,84 @@
+"""Typed configuration of the SAC planner (SPEC §6 defaults)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["SACConfig"]
+
+
+@dataclass
+class SACConfig:
+    """Every SAC hyperparameter, with the reference implementation's value as default.
+
+    Example:
+        >>> SACConfig(total_transitions=2_000, warmup_transitions=500).buffer_capacity
+        2000
+        >>> SACConfig(batch_size=0)
+        Traceback (most recent call last):
+        ...
+        ValueError: SACConfig: batch_size=0; expected > 0
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden widths of the actor and of each Q-network (ReLU MLPs)."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the twin Q-networks."""
+    gamma: float = 0.99
+    """Discount factor of the soft Bellman target."""
+    tau: float = 0.005
+    """Polyak rate of the target Q-networks (``SoftUpdate``): target ← (1-τ)·target + τ·online."""
+    alpha: float = 0.2
+    """Fixed entropy temperature (not learned)."""
+    batch_size: int = 256
+    """Transitions per gradient update."""
+    utd_ratio: int = 1
+    """Gradient updates per collected transition (each ``env.step`` of a batch-``B`` env
+    collects ``B`` transitions and is followed by ``B × utd_ratio`` updates)."""
+    warmup_transitions: int = 10_000
+    """Transitions collected with uniformly random actions before the first update."""
+    total_transitions: int = 100_000
+    """Transitions collected by :meth:`SACPlanner.train` (warm-up included)."""
+    buffer_size: int | None = None
+    """Replay capacity in transitions; ``None``: ``total_transitions`` (nothing is evicted)."""
+    num_envs: int | None = None
+    """Parallel envs ``B`` (the env's batch size); ``None``: read from the env."""
+    update: str = "fused"
+    """``"fused"``: hand-written gradients (same losses and grads as ``SACLoss``), fused Adam;
+    ``"sacloss"``: the reference TorchRL ``SACLoss`` + autograd + Adam."""
+    bf16: bool = True
+    """Fused update only (``"sacloss"`` stays float32): hidden-layer matmuls in bfloat16 with
+    float32 master weights, input layer, heads, losses and Adam (≈1.35× faster on CPUs with
+    AMX); ``False`` reproduces ``SACLoss``'s float32 gradients to rounding."""
+    device: str = "cpu"
+    """Device of the networks and of the replay buffer."""
+    seed: int = 0
+    """Seeds torch's global RNG (network init, exploration, replay sampling) and the env."""
+    log_interval: int = 1_000
+    """Transitions between two logging points (one host sync each)."""
+
+    def __post_init__(self) -> None:
+        positive = ("actor_lr", "critic_lr", "alpha", "batch_size", "utd_ratio")
+        for name in (*positive, "total_transitions", "log_interval"):
+            _check(self, name, getattr(self, name) > 0, "> 0")
+        _check(self, "hidden", len(self.hidden) > 0 and min(self.hidden) > 0, "positive widths")
+        _check(self, "gamma", 0 <= self.gamma <= 1, "in [0, 1]")
+        _check(self, "tau", 0 < self.tau <= 1, "in (0, 1]")
+        _check(self, "warmup_transitions", self.warmup_transitions >= 0, ">= 0")
+        if self.buffer_size is not None:
+            _check(self, "buffer_size", self.buffer_size >= self.batch_size, ">= batch_size")
+        if self.num_envs is not None:
+            _check(self, "num_envs", self.num_envs > 0, "> 0")
+        _check(self, "update", self.update in ("fused", "sacloss"), "'fused' or 'sacloss'")
+
+    @property
+    def buffer_capacity(self) -> int:
+        """Replay capacity actually used."""
+        return self.buffer_size if self.buffer_size is not None else self.total_transitions
+
+
+def _check(config: SACConfig, name: str, ok: bool, expected: str) -> None:
+    if not ok:
+        raise ValueError(f"SACConfig: {name}={getattr(config, name)!r}; expected {expected}")

@@ -1,0 +1,302 @@
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.objectives import SACLoss, ValueEstimators
+from torchrl.record.loggers import CSVLogger
+
+from iwvi.planning import (
+    FusedSACGradients,
+    SACBatch,
+    SACConfig,
+    SACPlanner,
+    make_sac_modules,
+)
+from iwvi.tasks import CartpoleSwingUp, TaskFamilyEnv, ViscousPendulum
+
+TINY = {"hidden": (32, 32), "batch_size": 32}
+
+BELIEF_KEYS = ["observation", ("belief", "loc"), ("belief", "log_var")]
+
+
+def reference_loss(specs, obs_keys, hidden=(256, 256)):
+    torch.manual_seed(0)
+    nets = make_sac_modules(specs, obs_keys, hidden)
+    loss = SACLoss(
+        nets.actor,
+        nets.qvalue,
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=0.2,
+        fixed_alpha=True,
+        action_spec=specs[1],
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
+    return loss
+
+
+def random_batch(specs, obs_keys, n=256, seed=1):
+    """Transitions with actions inside the bounds, some terminated and some truncated rows."""
+    observation_spec, action_spec = specs
+    g = torch.Generator().manual_seed(seed)
+    low, high = action_spec.space.low, action_spec.space.high
+
+    def obs():
+        return {
+            key: 2 * torch.randn(n, observation_spec[key].shape[-1], generator=g)
+            for key in obs_keys
+        }
+
+    terminated = torch.rand(n, 1, generator=g) < 0.2
+    truncated = torch.rand(n, 1, generator=g) < 0.2
+    nxt = TensorDict(obs(), batch_size=[n])
+    nxt["reward"] = -torch.rand(n, 1, generator=g)
+    nxt["terminated"], nxt["done"] = terminated, terminated | truncated
+    td = TensorDict(obs(), batch_size=[n])
+    td["action"] = low + (high - low) * torch.rand(n, action_spec.shape[-1], generator=g)
+    td["next"] = nxt
+    return td
+
+
+PENDULUM_SPECS = (
+    Composite(observation=Unbounded(shape=(2,))),
+    Bounded(-2.0, 2.0, shape=(1,)),
+)
+BELIEF_SPECS = (
+    Composite(
+        observation=Unbounded(shape=(4,)),
+        belief=Composite(loc=Unbounded(shape=(2,)), log_var=Unbounded(shape=(2,))),
+    ),
+    Bounded(torch.tensor([-1.0, 0.0]), torch.tensor([3.0, 10.0]), shape=(2,)),
+)
+
+
+@pytest.mark.parametrize(
+    ("specs", "obs_keys"),
+    [(PENDULUM_SPECS, ["observation"]), (BELIEF_SPECS, BELIEF_KEYS)],
+    ids=["pendulum", "belief-2d-action"],
+)
+def test_fused_gradients_equal_sacloss(specs, obs_keys):
+    loss = reference_loss(specs, obs_keys)
+    td = random_batch(specs, obs_keys)
+    n, k = td.shape[0], specs[1].shape[-1]
+    params = [p for p in loss.parameters() if p.requires_grad]
+
+    torch.manual_seed(5)
+    out = loss(td.clone())
+    (out["loss_actor"] + out["loss_qvalue"]).backward()
+    expected = [p.grad.clone() for p in params]
+    for p in params:
+        p.grad = None
+
+    # SACLoss draws the target's noise first, then the actor loss's: replay both draws.
+    torch.manual_seed(5)
+    noise = torch.stack([torch.empty(n, k).normal_() for _ in range(2)])
+    fused = FusedSACGradients(loss, gamma=0.99)
+    losses = fused(SACBatch.from_tensordict(td, obs_keys), noise)
+
+    for key in ("loss_actor", "loss_qvalue"):
+        torch.testing.assert_close(losses[key], out[key], rtol=1e-5, atol=1e-6)
+    assert [id(p) for p in fused.parameters] == [id(p) for p in params]
+    for p, ref in zip(params, expected, strict=True):
+        rel = (p.grad - ref).norm() / ref.norm().clamp_min(1e-12)
+        assert rel < 1e-5, rel
+
+
+def test_bf16_losses_close_to_fp32():
+    loss = reference_loss(PENDULUM_SPECS, ["observation"])
+    batch = SACBatch.from_tensordict(random_batch(PENDULUM_SPECS, ["observation"]), ["observation"])
+    noise = torch.randn(2, batch.obs.shape[0], 1)
+    fused = FusedSACGradients(loss, gamma=0.99)
+    ref = fused(batch, noise)
+    ref_grads = [p.grad for p in fused.parameters]
+    low = FusedSACGradients(loss, gamma=0.99, bf16=True)(batch, noise)
+    for key in ref:
+        torch.testing.assert_close(low[key], ref[key], rtol=1e-2, atol=1e-3)
+    for p, g in zip(fused.parameters, ref_grads, strict=True):
+        assert torch.nn.functional.cosine_similarity(p.grad.flatten(), g.flatten(), 0) > 0.99
+
+
+def test_terminated_rows_do_not_bootstrap():
+    loss = reference_loss(PENDULUM_SPECS, ["observation"], hidden=(16, 16))
+    td = random_batch(PENDULUM_SPECS, ["observation"], n=64)
+    fused = FusedSACGradients(loss, gamma=0.99)
+    batch = SACBatch.from_tensordict(td, ["observation"])
+    terminal = fused(batch._replace(terminated=torch.ones_like(batch.terminated)))
+    # with every row terminated, the target is the reward whatever the next state is
+    moved = batch._replace(terminated=torch.ones_like(batch.terminated), next_obs=batch.obs + 5)
+    torch.manual_seed(0)
+    a = fused(moved)["loss_qvalue"]
+    torch.manual_seed(0)
+    b = fused(batch._replace(terminated=torch.ones_like(batch.terminated)))["loss_qvalue"]
+    torch.testing.assert_close(a, b)
+    torch.manual_seed(0)
+    bootstrapped = fused(batch._replace(terminated=torch.zeros_like(batch.terminated)))
+    assert not torch.allclose(terminal["loss_qvalue"], bootstrapped["loss_qvalue"])
+
+
+@pytest.mark.parametrize("family", [ViscousPendulum(), CartpoleSwingUp()], ids=lambda f: f.name)
+@pytest.mark.parametrize(
+    ("update", "bf16"), [("fused", True), ("fused", False), ("sacloss", False)], ids=str
+)
+def test_planner_smoke(family, update, bf16):
+    env = TaskFamilyEnv(family, batch_size=[4])
+    cfg = SACConfig(**TINY, warmup_transitions=64, total_transitions=256, update=update, bf16=bf16)
+    planner = SACPlanner(env, cfg)
+    stats = planner.train(progress=False)
+    assert stats["transitions"] == 256 and planner.updates == 256 - 64
+    assert len(planner.replay_buffer) == 256
+    assert math.isfinite(stats["loss_actor"]) and math.isfinite(stats["loss_qvalue"])
+
+
+def test_truncation_is_stored_as_done_not_terminated(tmp_path):
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+    logger = CSVLogger("sac", log_dir=str(tmp_path))
+    cfg = SACConfig(**TINY, warmup_transitions=402, total_transitions=402, log_interval=100)
+    planner = SACPlanner(env, cfg, logger=logger)
+    stats = planner.train(progress=False)  # 201 steps: one horizon (200) per env
+    data = planner.replay_buffer[:]
+    assert int(data["next", "done"].sum()) == 2
+    assert not data["next", "terminated"].any()
+    assert -200 <= stats["episode_return"] <= 0
+    logged = {p.stem for p in tmp_path.rglob("*.csv")}
+    assert {"reward", "episode_return", "updates"} <= logged
+
+
+def test_partial_resets_keep_running_envs():
+    """Only the envs whose episode ended are reset; the others carry on."""
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[3])
+    cfg = SACConfig(**TINY, warmup_transitions=30, total_transitions=30, buffer_size=64)
+    planner = SACPlanner(env, cfg)
+    planner.train(progress=False)
+    planner._td["step_count"][0] = ViscousPendulum.horizon - 1
+    planner.train(3, progress=False)
+    assert planner._td["step_count"].squeeze(-1).tolist() == [0, 11, 11]
+    last = planner.replay_buffer[30:33]
+    assert last["next", "done"].squeeze(-1).tolist() == [True, False, False]
+
+
+def test_warm_start_copies_actor_and_critics():
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+    cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=64)
+    first = SACPlanner(env, cfg)
+    first.train(progress=False)
+    second_cfg = SACConfig(**TINY, seed=1, warmup_transitions=0)
+    second = SACPlanner(env, second_cfg, init_state=first.policy_state())
+    third = SACPlanner(env, SACConfig(**TINY, seed=1))
+    third.load_policy_state(first.policy_state())
+    for planner in (second, third):
+        for key, value in first.policy_state().items():
+            torch.testing.assert_close(planner.policy_state()[key], value, rtol=0, atol=0)
+    obs = env.reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        torch.testing.assert_close(
+            second.policy(obs.clone())["action"], first.policy(obs)["action"]
+        )
+    # the fused update keeps training the (in place) loaded parameters
+    second.train(64, progress=False)
+    key = next(k for k in first.policy_state() if k.startswith("actor_network_params"))
+    assert not torch.equal(second.policy_state()[key], first.policy_state()[key])
+
+
+def test_checkpoint_round_trip():
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+    cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=64)
+    planner = SACPlanner(env, cfg)
+    planner.train(progress=False)
+    restored = SACPlanner(env, SACConfig(**TINY, seed=3))
+    restored.load_state_dict(planner.state_dict())
+    assert (restored.transitions, restored.updates) == (64, 32)
+    for (name, a), b in zip(
+        planner.loss_module.state_dict().items(),
+        restored.loss_module.state_dict().values(),
+        strict=True,
+    ):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+    state = restored.optimizer.state_dict()["state"]
+    assert len(state) == len(planner.optimizer.state_dict()["state"]) > 0
+
+
+def test_deterministic_policy_is_repeatable():
+    env = TaskFamilyEnv(CartpoleSwingUp(), batch_size=[5])
+    planner = SACPlanner(env, SACConfig(**TINY))
+    obs = env.reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a = planner.policy(obs.clone())["action"]
+        b = planner.policy(obs.clone())["action"]
+        rollout = env.rollout(3, planner.policy)
+    torch.testing.assert_close(a, b, rtol=0, atol=0)
+    assert rollout.shape == (5, 3)
+    low, high = env.action_spec.space.low, env.action_spec.space.high
+    assert ((a >= low) & (a <= high)).all()
+    with set_exploration_type(ExplorationType.RANDOM):
+        assert not torch.equal(planner.policy(obs.clone())["action"], a)
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_same_seed_same_parameters(bf16):
+    def run(seed):
+        env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+        cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=80, seed=seed, bf16=bf16)
+        planner = SACPlanner(env, cfg)
+        planner.train(progress=False)
+        return planner.policy_state()
+
+    a, b, c = run(0), run(0), run(1)
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+    assert any(not torch.equal(a[key], c[key]) for key in a)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("batch_size", 0),
+        ("gamma", 1.5),
+        ("tau", 0.0),
+        ("alpha", -0.2),
+        ("utd_ratio", 0),
+        ("warmup_transitions", -1),
+        ("total_transitions", 0),
+        ("buffer_size", 8),
+        ("update", "adam"),
+        ("hidden", ()),
+    ],
+)
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ValueError, match=f"{field}="):
+        SACConfig(**{field: value})
+
+
+def test_bad_config_combinations():
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+    with pytest.raises(ValueError, match="num_envs"):
+        SACPlanner(env, SACConfig(num_envs=3))
+    with pytest.raises(ValueError, match="batch_size"):
+        SACPlanner(TaskFamilyEnv(ViscousPendulum(), batch_size=[2, 2]), SACConfig())
+    with pytest.raises(ValueError, match="obs_keys"):
+        make_sac_modules(env, [])
+
+
+def evaluate(policy, family, tasks=16, seed=123):
+    """Mean undiscounted 200-step return of the deterministic policy on fresh tasks."""
+    env = TaskFamilyEnv(family, batch_size=[tasks])
+    env.set_seed(seed)
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+        rollout = env.rollout(family.horizon, policy)
+    return rollout["next", "reward"].sum(-2).mean().item()
+
+
+@pytest.mark.slow
+def test_sac_learns_pendulum_swing_up():
+    family = ViscousPendulum()
+    env = TaskFamilyEnv(family, batch_size=[4])
+    cfg = SACConfig(hidden=(64, 64), warmup_transitions=1_000, total_transitions=12_000, bf16=True)
+    planner = SACPlanner(env, cfg)
+    before = evaluate(planner.policy, family)
+    planner.train(progress=False)
+    after = evaluate(planner.policy, family)
+    assert after > before + 40, (before, after)
