@@ -196,14 +196,15 @@ class SimulationBAMDPEnv(EnvBase):
         belief = self.belief.update(tensordict["belief"], state, action, next_state)
         step_count = tensordict["step_count"] + 1
         truncated = step_count >= fam.horizon
+        # a non-finite model prediction always counts as a divergence (and keeps the old state)
+        diverged = ~torch.isfinite(next_state).all(-1, keepdim=True)
+        next_state = torch.where(diverged, state, next_state)
         if self.state_bound is not None:
-            diverged = (next_state.abs() > self.state_bound).any(-1, keepdim=True)
+            diverged = diverged | (next_state.abs() > self.state_bound).any(-1, keepdim=True)
             next_state = torch.maximum(
                 torch.minimum(next_state, self.state_bound), -self.state_bound
             )
-            reward = torch.where(diverged, torch.full_like(reward, self.divergence_reward), reward)
-        else:
-            diverged = torch.zeros_like(truncated)
+        reward = torch.where(diverged, torch.full_like(reward, self.divergence_reward), reward)
         return TensorDict(
             observation=next_state,
             belief=belief,

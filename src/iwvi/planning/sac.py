@@ -188,7 +188,7 @@ class SACPlanner:
         window = _Sums(self.device)
         next_log = self.transitions + self.config.log_interval
         start = time.perf_counter()
-        with tqdm(total=total, disable=not progress, desc="SAC", unit="tr") as bar:
+        with tqdm(total=total, disable=not progress, desc="SAC", unit="tr", mininterval=2.0) as bar:
             while self.transitions < stop:
                 warmup = self.transitions < self.config.warmup_transitions
                 td = self._collect(random_actions=warmup)

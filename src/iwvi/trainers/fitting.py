@@ -121,7 +121,11 @@ class EarlyStoppedFitter:
         history: dict[str, list[float]] = {"train_loss": [], "valid_loss": []}
         start = time.perf_counter()
         bar = tqdm(
-            range(1, cfg.max_epochs + 1), desc=self.name, disable=not self.progress, leave=False
+            range(1, cfg.max_epochs + 1),
+            desc=self.name,
+            disable=not self.progress,
+            leave=False,
+            mininterval=2.0,
         )
         epoch = 0
         for epoch in bar:

@@ -64,7 +64,8 @@ class SafeLogger:
         def log() -> None:
             import wandb
 
-            experiment.log({name: wandb.Image(str(path))}, step=step)
+            # no global ``step``: torchrl's WandbLogger keys each metric group by its own step
+            experiment.log({name: wandb.Image(str(path)), "figures/phase": step})
 
         try:
             log()
