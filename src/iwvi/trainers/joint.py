@@ -15,13 +15,13 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs.utils import RandomPolicy
 
 from iwvi.config import RunConfig
 from iwvi.data.offline import split_tasks
 from iwvi.data.simulated import collect_simulated_occupancy
 from iwvi.data.validate import validate_dataset
 from iwvi.envs.simulation import SimulationBAMDPEnv, offline_state_bound
+from iwvi.evaluation.bounds import evaluate_bounds
 from iwvi.evaluation.real import EvalResult, evaluate_in_real_bamdp
 from iwvi.models.bamdp import BAMDPModel, aggregate_posterior_gaussian
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
@@ -29,7 +29,6 @@ from iwvi.objectives.penalty import PenaltyLoss, kappa, min_nll, model_nll
 from iwvi.objectives.ratio import DensityRatioLoss
 from iwvi.planning import SACPlanner
 from iwvi.tasks.base import TaskFamily
-from iwvi.tasks.env import TaskFamilyEnv
 from iwvi.trainers.builders import make_belief
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitResult
@@ -297,35 +296,31 @@ class JointTrainer:
 
     def _bounds(self) -> None:
         cfg = self.config
-        bounds: dict[str, Any] = {}
-        if cfg.bounds.random:
-            env = TaskFamilyEnv(self.family, batch_size=[cfg.eval.num_tasks], device=self.device)
-            bounds["random"] = self._evaluate_policy(RandomPolicy(env.action_spec), None).summary()
+        oracle = None
         if cfg.bounds.oracle:
-            sac = dataclasses.replace(
-                cfg.sac,
-                total_transitions=cfg.bounds.oracle_transitions,
-                seed=int(torch.randint(2**31 - 1, ())),
-            )
-            num_envs = sac.num_envs or 1
-            env = TaskFamilyEnv(self.family, batch_size=[num_envs], device=self.device)
-            oracle = SACPlanner(env, sac, obs_keys=("observation", "task_params"), logger=None)
-            oracle.train(progress=cfg.progress)
-            bounds["oracle"] = self._evaluate_policy(oracle.policy, None).summary()
-        self.results["bounds"] = bounds
+            oracle = dataclasses.replace(cfg.sac, total_transitions=cfg.bounds.oracle_transitions)
+        self.results["bounds"] = evaluate_bounds(
+            self.family,
+            self._eval_kwargs(),
+            random=cfg.bounds.random,
+            oracle_sac=oracle,
+            progress=cfg.progress,
+            device=self.device,
+        )
 
     # -- pieces ------------------------------------------------------------------------------
-    def _evaluate_policy(self, policy, belief) -> EvalResult:
+    def _eval_kwargs(self) -> dict[str, Any]:
         cfg = self.config
+        return {
+            "num_tasks": cfg.eval.num_tasks,
+            "seed": cfg.seed + cfg.eval.seed_offset,
+            "gamma": cfg.eval.gamma,
+            "device": self.device,
+        }
+
+    def _evaluate_policy(self, policy, belief) -> EvalResult:
         return evaluate_in_real_bamdp(
-            self.family,
-            policy,
-            belief,
-            num_tasks=cfg.eval.num_tasks,
-            seed=cfg.seed + cfg.eval.seed_offset,
-            gamma=cfg.eval.gamma,
-            keep_rollout=True,
-            device=self.device,
+            self.family, policy, belief, keep_rollout=True, **self._eval_kwargs()
         )
 
     def _current_phase(self, name: str) -> Phase:

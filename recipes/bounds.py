@@ -1,0 +1,53 @@
+"""Bounds for reading results: a uniform-random policy and the oracle, on the runs' tasks.
+
+The oracle is SAC trained in the real task family with the true task parameters appended
+to its state (``bounds.oracle_transitions`` transitions). Both are evaluated with the same
+evaluator and evaluation seed as ``joint_opt.py``/``two_stage.py``, so their per-task
+returns pair with the methods'.
+
+    python recipes/bounds.py task=pendulum seed=0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig
+
+from common import to_run_config
+from iwvi.evaluation.bounds import evaluate_bounds
+from iwvi.tasks import make_family
+
+
+@hydra.main(config_path="config", config_name="bounds", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(1)
+    config = to_run_config(cfg)
+    run_dir = Path(config.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(config.seed)
+    family = make_family(config.task, variant=config.variant)
+    sac = dataclasses.replace(config.sac, total_transitions=config.bounds.oracle_transitions)
+    bounds = evaluate_bounds(
+        family,
+        {
+            "num_tasks": config.eval.num_tasks,
+            "seed": config.seed + config.eval.seed_offset,
+            "gamma": config.eval.gamma,
+            "device": config.device,
+        },
+        random=config.bounds.random,
+        oracle_sac=sac if config.bounds.oracle else None,
+        progress=config.progress,
+        device=config.device,
+    )
+    (run_dir / "bounds.json").write_text(json.dumps(bounds, indent=2))
+    print(json.dumps({name: round(b["mean"], 2) for name, b in bounds.items()}))
+
+
+if __name__ == "__main__":
+    main()

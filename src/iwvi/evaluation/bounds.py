@@ -1,0 +1,61 @@
+"""Reference policies for reading a result as a fraction of the gap: random and oracle."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import torch
+from torchrl.envs.utils import RandomPolicy
+
+from iwvi.evaluation.real import evaluate_in_real_bamdp
+from iwvi.planning import SACConfig, SACPlanner
+from iwvi.tasks.base import TaskFamily
+from iwvi.tasks.env import TaskFamilyEnv
+
+__all__ = ["ORACLE_OBS_KEYS", "evaluate_bounds", "train_oracle"]
+
+ORACLE_OBS_KEYS = ("observation", "task_params")
+"""The oracle sees the state and the true task parameters."""
+
+
+def train_oracle(
+    family: TaskFamily, sac: SACConfig, progress: bool = True, logger=None, device="cpu"
+) -> SACPlanner:
+    """SAC in the real task family with the true parameters appended to the state."""
+    env = TaskFamilyEnv(family, batch_size=[sac.num_envs or 1], device=device)
+    planner = SACPlanner(env, sac, obs_keys=ORACLE_OBS_KEYS, logger=logger)
+    planner.train(progress=progress)
+    return planner
+
+
+def evaluate_bounds(
+    family: TaskFamily,
+    eval_kwargs: dict[str, Any],
+    random: bool = True,
+    oracle_sac: SACConfig | None = None,
+    progress: bool = True,
+    device="cpu",
+) -> dict[str, dict]:
+    """Evaluates a uniform-random policy and (with ``oracle_sac``) a trained oracle.
+
+    ``eval_kwargs`` go to :func:`~iwvi.evaluation.evaluate_in_real_bamdp` (same tasks as the
+    methods: the same ``num_tasks`` and ``seed``).
+
+    Example:
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> out = evaluate_bounds(ViscousPendulum(), {"num_tasks": 3, "seed": 0})
+        >>> sorted(out), len(out["random"]["per_task"])
+        (['random'], 3)
+    """
+    bounds: dict[str, dict] = {}
+    num_tasks = eval_kwargs.get("num_tasks", 100)
+    if random:
+        env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device)
+        policy = RandomPolicy(env.action_spec)
+        bounds["random"] = evaluate_in_real_bamdp(family, policy, **eval_kwargs).summary()
+    if oracle_sac is not None:
+        sac = dataclasses.replace(oracle_sac, seed=int(torch.randint(2**31 - 1, ())))
+        oracle = train_oracle(family, sac, progress=progress, device=device)
+        bounds["oracle"] = evaluate_in_real_bamdp(family, oracle.policy, **eval_kwargs).summary()
+    return bounds
