@@ -12,6 +12,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from iwvi.config import RunConfig
 from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
+from iwvi.evaluation import spearman
 from iwvi.evaluation.figures import (
     plot_encoding_vs_params,
     plot_fit_curves,
@@ -85,7 +86,16 @@ def register_figure_hooks(trainer: JointTrainer, run_dir: Path, logger) -> None:
             logger.log_image(name, path, step=trainer.completed)
 
     def encoding(tr: JointTrainer, phase) -> None:
-        params = tr.data["task_params"][:, 0]
+        params = tr.data["task_params"][:, 0]  # ground truth, for analysis only
+        correlations = {
+            f"z{i}_vs_{name}": spearman(tr.task_loc[:, i], params[:, j])
+            for i in range(tr.task_loc.shape[-1])
+            for j, name in enumerate(tr.family.param_names)
+        }
+        tr.results.setdefault("encoder_spearman", {})[phase.name] = correlations
+        for name, value in correlations.items():
+            if logger is not None:
+                logger.log_scalar(f"{phase.name}/spearman_{name}", value, step=tr.completed)
         tag = phase.name.replace("/", "_")
         path = plot_encoding_vs_params(
             tr.task_loc,
