@@ -1,11 +1,11 @@
-import pytest
 import torch
+from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
 from iwvi.data import collect_offline_dataset
 from iwvi.envs import BeliefTransform
 from iwvi.evaluation import discounted_returns, evaluate_in_real_bamdp, make_evaluation_env
-from iwvi.evaluation.controllers import pendulum_swing_up_policy
+from iwvi.evaluation.controllers import PendulumSwingUp, pendulum_swing_up_policy
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.tasks import ViscousPendulum
@@ -61,17 +61,23 @@ def test_evaluation_with_online_belief():
     assert data.batch_size == (4, 20)
 
 
-@pytest.mark.slow
-def test_oracle_sac_beats_random():
-    from iwvi.planning import SACConfig, SACPlanner
-    from iwvi.tasks import TaskFamilyEnv
+class TrueViscositySwingUp(torch.nn.Module):
+    """An oracle controller: the swing-up law compensating each task's true viscosity."""
 
+    def forward(self, state, params):
+        base = PendulumSwingUp(viscosity=0.0)(state)
+        torque = base.squeeze(-1) + params[..., 0] * state[..., 1]
+        return torque.clamp(-2.0, 2.0).unsqueeze(-1)
+
+
+def test_an_oracle_with_the_true_parameters_beats_random():
     family = ViscousPendulum()
-    env = TaskFamilyEnv(family, batch_size=[8])
-    cfg = SACConfig(hidden=(128, 128), warmup_transitions=2000, total_transitions=40000, num_envs=8)
-    oracle = SACPlanner(env, cfg, obs_keys=("observation", "task_params"))
-    oracle.train(progress=False)
-    random = RandomPolicy(make_evaluation_env(family, 50).action_spec)
-    r = evaluate_in_real_bamdp(family, random, num_tasks=50)
-    o = evaluate_in_real_bamdp(family, oracle.policy, num_tasks=50)
-    assert o.mean > r.mean + 10
+    oracle = TensorDictModule(
+        TrueViscositySwingUp(), in_keys=["observation", "task_params"], out_keys=["action"]
+    )
+    random = RandomPolicy(make_evaluation_env(family, 100).action_spec)
+    o = evaluate_in_real_bamdp(family, oracle, num_tasks=100)
+    r = evaluate_in_real_bamdp(family, random, num_tasks=100)
+    blind = evaluate_in_real_bamdp(family, pendulum_swing_up_policy(), num_tasks=100)
+    assert o.mean > r.mean + 30
+    assert o.mean >= blind.mean - 1.0  # knowing c does not hurt
