@@ -200,7 +200,7 @@ def test_recipe_kill_9_and_resume_matches_uninterrupted(tmp_path):
     reference = json.loads((tmp_path / "ref" / "results.json").read_text())
 
     cmd, env = _recipe(tmp_path / "run")
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = tmp_path / "run" / "checkpoint.pt"
     deadline = time.time() + 120
     while time.time() < deadline:  # kill once some phases are checkpointed
