@@ -15,7 +15,7 @@ batched over the tasks and is compared with
 Metrics: mean |Δloc| (over z dims), mean and max KL(method ‖ reference), and the final
 distance of the belief to the task's true z in posterior stds.
 
-    python benchmarks/belief_accuracy.py [--tasks 10] [--bf-starts 3] [--checkpoints 10,50,200]
+    python -m benchmarks.belief_accuracy [--tasks 10] [--bf-starts 3] [--checkpoints 10,50,200]
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ iterations, patience 5) runs at B = 1 after 20, 100 and 200 transitions; its mea
 transition is the baseline of the ratios. Times are the best of several repeats, so other
 work on the machine inflates them less.
 
-    python benchmarks/bench_belief.py [--batch-sizes 1,256,1024,4096] [--budget 2.0]
+    python -m benchmarks.bench_belief [--batch-sizes 1,256,1024,4096] [--budget 2.0]
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import time
 
 import torch
 
-from belief_accuracy import brute_force_at, fit_latent_decoder, random_policy, rollout
+from benchmarks.belief_accuracy import brute_force_at, fit_latent_decoder, random_policy, rollout
 from iwvi.models.belief import (
     BeliefUpdater,
     BruteForceBelief,
@@ -102,12 +102,16 @@ def print_table(rows: list[dict], batch_sizes: list[int]) -> None:
     print(header)
     print("-" * len(header))
     for r in rows:
-        rates = "".join(f"{r[b]:>11,.0f}" if b in r else f"{'':>11}" for b in batch_sizes)
+        rates = "".join(_rate(r[b]) if b in r else f"{'':>11}" for b in batch_sizes)
         x = "".join(
             f"{r['x_bf'][b]:>13,.0f}" if b in r["x_bf"] else f"{'':>13}" for b in batch_sizes
         )
         note = f"   ({r['seconds']:.2f} s per step)" if "seconds" in r else ""
         print(f"{r['z_dim']:>2} {r['method']:<27} {r['grid']!s:>4}{rates}{x}{note}")
+
+
+def _rate(value: float) -> str:
+    return f"{value:>11,.0f}" if value >= 10 else f"{value:>11.3f}"
 
 
 if __name__ == "__main__":

@@ -1,6 +1,14 @@
 """Model components as TensorDictModules: encoder, decoder, belief, ratio, penalty."""
 
 from iwvi.models.bamdp import BAMDPModel, ModelConfig, aggregate_posterior_gaussian
+from iwvi.models.belief import (
+    BeliefUpdate,
+    BeliefUpdater,
+    BruteForceBelief,
+    GaussianFilterBelief,
+    GridBelief,
+    VariationalBelief,
+)
 from iwvi.models.decoder import GaussianDynamicsNet, LatentDynamicsDecoder, gaussian_log_prob
 from iwvi.models.encoder import AGGREGATIONS, SetEncoder, SetEncoderNet, task_batch
 from iwvi.models.nets import Affine, mlp
@@ -9,11 +17,17 @@ __all__ = [
     "AGGREGATIONS",
     "Affine",
     "BAMDPModel",
+    "BeliefUpdate",
+    "BeliefUpdater",
+    "BruteForceBelief",
     "GaussianDynamicsNet",
+    "GaussianFilterBelief",
+    "GridBelief",
     "LatentDynamicsDecoder",
     "ModelConfig",
     "SetEncoder",
     "SetEncoderNet",
+    "VariationalBelief",
     "aggregate_posterior_gaussian",
     "gaussian_log_prob",
     "mlp",
