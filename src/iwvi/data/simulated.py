@@ -10,6 +10,7 @@ from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 from iwvi.envs.simulation import SimulationBAMDPEnv
 from iwvi.envs.stopping import GeometricStopping
 from iwvi.models.bamdp import BAMDPModel
+from iwvi.models.belief import BeliefUpdater
 from iwvi.tasks.base import TaskFamily
 
 __all__ = ["collect_simulated_occupancy"]
@@ -21,7 +22,7 @@ def collect_simulated_occupancy(
     model: BAMDPModel,
     task_loc: torch.Tensor,
     task_log_var: torch.Tensor,
-    belief,
+    belief: BeliefUpdater,
     policy: TensorDictModuleBase,
     num_transitions: int,
     gamma: float = 0.99,

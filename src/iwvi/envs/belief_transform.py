@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.data import Composite
 from torchrl.envs import Transform
+
+from iwvi.models.belief import BeliefUpdater
 
 __all__ = ["BeliefTransform"]
 
@@ -34,7 +37,13 @@ class BeliefTransform(Transform):
         torch.Size([3, 4, 1])
     """
 
-    def __init__(self, belief, state_key="observation", action_key="action", belief_key="belief"):
+    def __init__(
+        self,
+        belief: BeliefUpdater,
+        state_key: NestedKey = "observation",
+        action_key: NestedKey = "action",
+        belief_key: NestedKey = "belief",
+    ) -> None:
         super().__init__(in_keys=[], out_keys=[belief_key])
         self.belief = belief
         self.state_key, self.action_key, self.belief_key = state_key, action_key, belief_key

@@ -11,6 +11,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from iwvi.models.bamdp import BAMDPModel
+from iwvi.models.belief import BeliefUpdater
 from iwvi.tasks.base import TaskFamily
 
 __all__ = ["SimulationBAMDPEnv", "offline_state_bound"]
@@ -65,7 +66,7 @@ class SimulationBAMDPEnv(EnvBase):
         model: BAMDPModel,
         task_loc: torch.Tensor,
         task_log_var: torch.Tensor,
-        belief,
+        belief: BeliefUpdater,
         batch_size: Sequence[int] = (1,),
         state_bound: torch.Tensor | None = None,
         penalty: TensorDictModuleBase | None = None,
