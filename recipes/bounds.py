@@ -19,6 +19,7 @@ import torch
 from omegaconf import DictConfig
 
 from common import to_run_config
+from iwvi.config import eval_kwargs
 from iwvi.evaluation.bounds import evaluate_bounds
 from iwvi.tasks import make_family
 
@@ -34,12 +35,7 @@ def main(cfg: DictConfig) -> None:
     sac = dataclasses.replace(config.sac, total_transitions=config.bounds.oracle_transitions)
     bounds = evaluate_bounds(
         family,
-        {
-            "num_tasks": config.eval.num_tasks,
-            "seed": config.seed + config.eval.seed_offset,
-            "gamma": config.eval.gamma,
-            "device": config.device,
-        },
+        eval_kwargs(config),
         random=config.bounds.random,
         oracle_sac=sac if config.bounds.oracle else None,
         progress=config.progress,

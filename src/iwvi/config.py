@@ -22,6 +22,7 @@ __all__ = [
     "PenaltyConfig",
     "RatioConfig",
     "RunConfig",
+    "eval_kwargs",
 ]
 
 
@@ -159,6 +160,16 @@ class EvalConfig:
     def __post_init__(self) -> None:
         _require(self.num_tasks >= 1, "eval.num_tasks", self.num_tasks, ">= 1")
         _require(0 < self.gamma <= 1, "eval.gamma", self.gamma, "in (0, 1]")
+
+
+def eval_kwargs(config: RunConfig, device=None) -> dict:
+    """Arguments of ``evaluate_in_real_bamdp`` for a run: the same tasks for every method."""
+    return {
+        "num_tasks": config.eval.num_tasks,
+        "seed": config.seed + config.eval.seed_offset,
+        "gamma": config.eval.gamma,
+        "device": device if device is not None else config.device,
+    }
 
 
 @dataclass

@@ -10,7 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import RandomPolicy
 
-from iwvi.data.validate import DatasetError, OfflineKeys, validate_dataset
+from iwvi.data.validate import DatasetError, OfflineKeys, key_name, validate_dataset
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
 
@@ -152,14 +152,10 @@ def describe_dataset(data: TensorDictBase) -> str:
         lo, hi = value.min(0).values.tolist(), value.max(0).values.tolist()
         mean = value.mean(0).tolist()
         fmt = lambda xs: "[" + ", ".join(f"{x:.3f}" for x in xs) + "]"  # noqa: E731
-        lines.append(f"  {_key_name(key):<12} min {fmt(lo)} max {fmt(hi)} mean {fmt(mean)}")
+        lines.append(f"  {key_name(key):<12} min {fmt(lo)} max {fmt(hi)} mean {fmt(mean)}")
     if OfflineKeys.task_params in data.keys():
         params = data[OfflineKeys.task_params][:, 0]
         lines.append(
             f"  task_params  min {params.min(0).values.tolist()} max {params.max(0).values.tolist()}"
         )
     return "\n".join(lines)
-
-
-def _key_name(key) -> str:
-    return key if isinstance(key, str) else "/".join(key)

@@ -7,7 +7,7 @@ from tensordict import TensorDictBase
 
 from iwvi.tasks.base import TaskFamily
 
-__all__ = ["DatasetError", "OfflineKeys", "validate_dataset"]
+__all__ = ["DatasetError", "OfflineKeys", "key_name", "validate_dataset"]
 
 
 class DatasetError(ValueError):
@@ -29,7 +29,8 @@ class OfflineKeys:
     required = (observation, action, next_observation, reward, done)
 
 
-def _name(key) -> str:
+def key_name(key) -> str:
+    """``"next/reward"`` for ``("next", "reward")``: how error messages name a key."""
     return key if isinstance(key, str) else "/".join(key)
 
 
@@ -66,28 +67,28 @@ def validate_dataset(
     keys = set(data.keys(include_nested=True, leaves_only=True))
     for key in OfflineKeys.required:
         if key not in keys:
-            raise DatasetError(f"dataset is missing key {_name(key)!r}")
+            raise DatasetError(f"dataset is missing key {key_name(key)!r}")
 
     def tensor(key, floating: bool = True) -> torch.Tensor:
         value = data.get(key)
         if not isinstance(value, torch.Tensor):
             raise DatasetError(
-                f"key {_name(key)!r} holds {type(value).__name__}; expected a tensor"
+                f"key {key_name(key)!r} holds {type(value).__name__}; expected a tensor"
             )
         if floating and not value.is_floating_point():
             raise DatasetError(
-                f"key {_name(key)!r} has dtype {value.dtype}; expected a float dtype"
+                f"key {key_name(key)!r} has dtype {value.dtype}; expected a float dtype"
             )
         if floating and not torch.isfinite(value).all():
             bad = (~torch.isfinite(value)).sum().item()
-            raise DatasetError(f"key {_name(key)!r} has {bad} NaN/inf value(s); expected finite")
+            raise DatasetError(f"key {key_name(key)!r} has {bad} NaN/inf value(s); expected finite")
         return value
 
     def check_shape(key, value: torch.Tensor, trailing: tuple[int, ...] | None, what: str):
         if value.dim() != 3 or (trailing is not None and tuple(value.shape[2:]) != trailing):
             expected = f"[{num_tasks}, {num_transitions}, {what}]"
             raise DatasetError(
-                f"key {_name(key)!r} has shape {tuple(value.shape)}; expected {expected}"
+                f"key {key_name(key)!r} has shape {tuple(value.shape)}; expected {expected}"
             )
 
     obs = tensor(OfflineKeys.observation)

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from iwvi.config import RunConfig
+from iwvi.config import RunConfig, eval_kwargs
 from iwvi.data.offline import split_tasks
 from iwvi.data.simulated import collect_simulated_occupancy
 from iwvi.data.validate import validate_dataset
@@ -310,13 +310,7 @@ class JointTrainer:
 
     # -- pieces ------------------------------------------------------------------------------
     def _eval_kwargs(self) -> dict[str, Any]:
-        cfg = self.config
-        return {
-            "num_tasks": cfg.eval.num_tasks,
-            "seed": cfg.seed + cfg.eval.seed_offset,
-            "gamma": cfg.eval.gamma,
-            "device": self.device,
-        }
+        return eval_kwargs(self.config, self.device)
 
     def _evaluate_policy(self, policy, belief) -> EvalResult:
         return evaluate_in_real_bamdp(
