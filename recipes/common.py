@@ -103,6 +103,7 @@ def register_figure_hooks(trainer: JointTrainer, run_dir: Path, logger) -> None:
             tr.family.param_names,
             figures / f"{tag}_mu_vs_params.png",
             title=f"{phase.name}: encoder mean vs true parameters",
+            num_validation=tr.config.data.num_validation,
         )
         log_image("figures/mu_vs_params", path)
 

@@ -6,6 +6,7 @@ structured configs), so a typo or a wrong type in an override fails before any w
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from iwvi.models.bamdp import ModelConfig
@@ -20,6 +21,8 @@ __all__ = [
     "JointConfig",
     "LoggerConfig",
     "PenaltyConfig",
+    "PolicyEvaluationRunConfig",
+    "PredictionConfig",
     "RatioConfig",
     "RunConfig",
     "eval_kwargs",
@@ -232,3 +235,32 @@ class RunConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     bounds: BoundsConfig = field(default_factory=BoundsConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+@dataclass
+class PredictionConfig:
+    """How the policy-evaluation experiment (Sect. V-A) rolls the target policy out."""
+
+    initial_state: list[float] = field(default_factory=lambda: [math.pi, 0.0])
+    """start of every real and simulated rollout (pendulum: hanging down, at rest)"""
+    samples: int = 8
+    """stochastic model rollouts per task"""
+    target_viscosity: float = 0.0
+    """the viscosity the swing-up target policy is designed for"""
+
+    def __post_init__(self) -> None:
+        _require(self.samples >= 1, "prediction.samples", self.samples, ">= 1")
+        _require(
+            self.target_viscosity >= 0,
+            "prediction.target_viscosity",
+            self.target_viscosity,
+            ">= 0",
+        )
+
+
+@dataclass
+class PolicyEvaluationRunConfig(RunConfig):
+    """A policy-evaluation run: model fits for a fixed target policy, plain then IW."""
+
+    name: str = "policy_evaluation"
+    prediction: PredictionConfig = field(default_factory=PredictionConfig)

@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt
 import torch
 
 __all__ = [
+    "plot_behaviour_grid",
     "plot_encoding_vs_params",
     "plot_fit_curves",
     "plot_offline_log_ratio",
@@ -35,33 +36,105 @@ def plot_encoding_vs_params(
     param_names,
     path: str | Path,
     title: str = "",
+    num_validation: int = 0,
 ) -> Path:
-    """Encoder means μ_m (each latent dim) against each true task parameter (Figs. 4–5)."""
+    """Encoder means μ_m (each latent dim) against each true task parameter (Figs. 4–5).
+
+    The first ``num_validation`` tasks (the validation split) are drawn in orange, the
+    training tasks in blue.
+    """
     z_dim, p_dim = task_loc.shape[-1], task_params.shape[-1]
     fig, axes = plt.subplots(z_dim, p_dim, figsize=(3.2 * p_dim, 2.8 * z_dim), squeeze=False)
+    splits = (("train", slice(num_validation, None), "tab:blue"),)
+    if num_validation:
+        splits += (("validation", slice(0, num_validation), "tab:orange"),)
     for i in range(z_dim):
         for j in range(p_dim):
             ax = axes[i][j]
-            ax.scatter(task_params[:, j].cpu(), task_loc[:, i].cpu(), s=10)
+            for label, rows, color in splits:
+                x, y = task_params[rows, j].cpu(), task_loc[rows, i].cpu()
+                ax.scatter(x, y, s=10, color=color, label=label)
             ax.set_xlabel(param_names[j])
             ax.set_ylabel(f"μ_m[{i}]")
+    if num_validation:
+        axes[0][0].legend(fontsize=7)
     fig.suptitle(title)
     return _save(fig, path)
 
 
 def plot_offline_log_ratio(
-    states: torch.Tensor, log_ratio: torch.Tensor, path: str | Path, dims=(0, 1), title: str = ""
+    states: torch.Tensor,
+    log_ratio: torch.Tensor,
+    path: str | Path,
+    dims=(0, 1),
+    title: str = "",
+    overlay: torch.Tensor | None = None,
 ) -> Path:
-    """Offline states coloured by log ŵ (Fig. 3)."""
+    """Offline states coloured by log ŵ (Fig. 3), optionally under black trajectories
+    ``overlay`` ``[tasks, T, state_dim]`` (e.g. the target policy's real behaviour)."""
     fig, ax = plt.subplots(figsize=(5, 4))
     flat_s = states.reshape(-1, states.shape[-1]).cpu()
     art = ax.scatter(
         flat_s[:, dims[0]], flat_s[:, dims[1]], c=log_ratio.reshape(-1).cpu(), s=2, cmap="viridis"
     )
+    if overlay is not None:
+        for path_states in overlay.cpu():
+            ax.plot(path_states[:, dims[0]], path_states[:, dims[1]], color="k", lw=0.4)
     fig.colorbar(art, ax=ax, label="log ŵ")
     ax.set_xlabel(f"s[{dims[0]}]")
     ax.set_ylabel(f"s[{dims[1]}]")
     ax.set_title(title)
+    return _save(fig, path)
+
+
+def plot_behaviour_grid(
+    real: torch.Tensor,
+    simulated: torch.Tensor,
+    path: str | Path,
+    state_names=("s[0]", "s[1]"),
+    dims=(0, 1),
+    target=(0.0, 0.0),
+    title: str = "",
+    max_panels: int = 100,
+) -> Path:
+    """One panel per task (Figs. 1–2): real trajectory (black line) and model samples.
+
+    Args:
+        real: real states ``[M, T, S]``.
+        simulated: predicted states ``[M, K, T, S]``; each sample in its own colour.
+        path: the PNG to write.
+        state_names: axis labels of the two plotted dims.
+        dims: the two state dims on the axes.
+        target: a red marker (e.g. the upright state).
+        title: figure title.
+        max_panels: draw the first ``max_panels`` tasks, on a square-ish grid.
+    """
+    num = min(max_panels, real.shape[0])
+    cols = int(num**0.5 + 0.999)
+    rows = (num + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(1.6 * cols, 1.4 * rows), squeeze=False)
+    colors = plt.cm.tab10.colors
+    real, simulated = real.cpu(), simulated.cpu()
+    # frame: the real behaviour with a margin (diverging predictions leave the frame)
+    low, high = real[..., dims].amin((0, 1)), real[..., dims].amax((0, 1))
+    margin = 0.25 * (high - low).clamp_min(1e-3)
+    low, high = low - margin, high + margin
+    for m, ax in enumerate(axes.flat):
+        if m >= num:
+            ax.axis("off")
+            continue
+        for k in range(simulated.shape[1]):
+            sample = simulated[m, k]
+            ax.scatter(sample[:, dims[0]], sample[:, dims[1]], s=0.6, color=colors[k % 10])
+        ax.plot(real[m, :, dims[0]], real[m, :, dims[1]], color="k", lw=0.7)
+        ax.scatter([target[0]], [target[1]], s=8, color="red", zorder=3)
+        ax.set_xlim(low[0], high[0])
+        ax.set_ylim(low[1], high[1])
+        ax.tick_params(labelsize=4, length=1)
+        ax.set_title(str(m), fontsize=5, pad=1)
+    fig.supxlabel(state_names[0], fontsize=8)
+    fig.supylabel(state_names[1], fontsize=8)
+    fig.suptitle(title, fontsize=9)
     return _save(fig, path)
 
 

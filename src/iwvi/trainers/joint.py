@@ -15,6 +15,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 
 from iwvi.config import RunConfig, eval_kwargs
 from iwvi.data.offline import split_tasks
@@ -85,6 +86,10 @@ class JointTrainer:
         data: the ``[M, N]`` offline dataset (validated here).
         run_dir: where the checkpoint and ``results.json`` are written.
         logger: a ``torchrl.record.loggers.Logger`` (or ``None``).
+        target_policy: policy evaluation (Sect. V-A) instead of optimisation: the model is
+            fitted for this fixed policy (it generates the simulated occupancy data of every
+            importance-weighted round) and the run has no penalty, planning or evaluation
+            phases.
     """
 
     def __init__(
@@ -94,8 +99,10 @@ class JointTrainer:
         data: TensorDictBase,
         run_dir: str | Path,
         logger=None,
+        target_policy: TensorDictModuleBase | None = None,
     ) -> None:
         self.config, self.family, self.logger = config, family, logger
+        self.target_policy = target_policy
         self.data = validate_dataset(data, family).to(config.device)
         self.train_data, self.valid_data = split_tasks(self.data, config.data.num_validation)
         self.run_dir = Path(run_dir)
@@ -150,6 +157,8 @@ class JointTrainer:
                     phases.append(
                         Phase(f"{prefix}/vae", it, lambda p=prefix: self._fit_vae(f"{p}/vae", True))
                     )
+            if self.target_policy is not None:
+                continue
             phases.append(Phase(f"it{it}/penalty", it, lambda it=it: self._fit_penalty(it)))
             phases.append(Phase(f"it{it}/planning", it, lambda it=it: self._plan_policy(it)))
             phases.append(Phase(f"it{it}/evaluation", it, lambda it=it: self._evaluate(it)))
@@ -357,13 +366,12 @@ class JointTrainer:
         net.input_norm.fit(torch.cat([inputs[k] for k in keys], -1))
 
     def _belief(self):
-        return make_belief(
-            self.config.belief,
-            self.model.decoder,
-            self.prior_loc,
-            self.prior_log_var,
-            self.family.horizon,
-        )
+        """The online belief; before the first penalty phase (policy evaluation has none)
+        its prior β⁰ is the Gaussian fit of the current encodings."""
+        prior = (self.prior_loc, self.prior_log_var)
+        if self.prior_loc is None:
+            prior = aggregate_posterior_gaussian(self.task_loc, self.task_log_var)
+        return make_belief(self.config.belief, self.model.decoder, *prior, self.family.horizon)
 
     def _make_planner(self, init_state: dict | None, seed: int) -> SACPlanner:
         cfg = self.config
@@ -388,7 +396,10 @@ class JointTrainer:
         return planner
 
     def _policy(self):
-        """The current policy (a fresh planner's network, loaded from the last planning)."""
+        """The target policy, or the current planned policy (a fresh planner's network,
+        loaded from the last planning)."""
+        if self.target_policy is not None:
+            return self.target_policy
         if self.policy_state is None:
             raise RuntimeError("no policy has been planned yet")
         planner = self._planner

@@ -1,0 +1,148 @@
+"""Policy evaluation (Sect. V-A): a fixed policy's real vs model-predicted behaviour per task.
+
+For every offline task ``m`` the target policy runs from one initial state in the real MDP
+(the task's true parameters) and in the learned simulation MDP with ``z = μ_m`` (the
+encoding of that task's offline data), ``samples`` stochastic model rollouts per task, all
+tasks and samples in one batched env. The discounted returns of both give the prediction
+error of the policy's value, per task: the number Figs. 1–2 of the paper show as pictures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+
+from iwvi.envs.simulation import SimulationBAMDPEnv
+from iwvi.evaluation.real import discounted_returns
+from iwvi.models.bamdp import BAMDPModel
+from iwvi.models.belief import BeliefUpdater
+from iwvi.tasks.base import TaskFamily
+from iwvi.tasks.env import TaskFamilyEnv
+
+__all__ = ["BehaviourPrediction", "predict_behaviour"]
+
+
+@dataclass
+class BehaviourPrediction:
+    """Real and predicted trajectories of one policy on ``M`` tasks."""
+
+    real: torch.Tensor
+    """Real states ``[M, T + 1, state_dim]`` (initial state first)."""
+    simulated: torch.Tensor
+    """Predicted states ``[M, K, T + 1, state_dim]``, ``K`` model samples per task."""
+    real_return: torch.Tensor
+    """Discounted real return per task ``[M]``."""
+    simulated_return: torch.Tensor
+    """Discounted predicted return per task and sample ``[M, K]``."""
+
+    def return_error(self) -> torch.Tensor:
+        """Predicted (mean over samples) minus real discounted return, per task ``[M]``."""
+        return self.simulated_return.mean(-1) - self.real_return
+
+    def summary(self) -> dict[str, float | list[float]]:
+        """JSON-ready: mean absolute and RMS return error, and the per-task values."""
+        error = self.return_error()
+        return {
+            "return_mae": float(error.abs().mean()),
+            "return_rmse": float(error.square().mean().sqrt()),
+            "real_return": self.real_return.tolist(),
+            "predicted_return": self.simulated_return.mean(-1).tolist(),
+        }
+
+
+def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
+    """States ``[B, T + 1, S]`` and the family's rewards ``r(s_t, a_t)`` ``[B, T]``."""
+    td = env.reset()
+    td["observation"] = initial_state.expand_as(td["observation"]).clone()
+    rollout = env.rollout(steps, policy, tensordict=td, auto_reset=False, break_when_any_done=False)
+    states = torch.cat([rollout["observation"][:, :1], rollout["next", "observation"]], 1)
+    action = env.family.clip_action(rollout["action"])
+    return states, env.family.reward(rollout["observation"], action)
+
+
+@torch.no_grad()
+def predict_behaviour(
+    family: TaskFamily,
+    model: BAMDPModel,
+    task_loc: torch.Tensor,
+    task_params: torch.Tensor,
+    belief: BeliefUpdater,
+    policy: TensorDictModuleBase,
+    initial_state: torch.Tensor,
+    samples: int = 8,
+    steps: int | None = None,
+    gamma: float = 0.99,
+    seed: int = 0,
+    state_bound: torch.Tensor | None = None,
+) -> BehaviourPrediction:
+    """Rolls ``policy`` out from ``initial_state`` in each task's real and simulated MDP.
+
+    Args:
+        family: the task family (real dynamics, reward, horizon).
+        model: the fitted BAMDP model.
+        task_loc: encoder means ``μ_m`` of the tasks ``[M, z_dim]``.
+        task_params: the same tasks' true parameters ``[M, param_dim]``.
+        belief: the simulation env's belief updater (the policy may ignore the belief).
+        policy: reads the simulation env's keys (``observation`` at least), writes ``action``;
+            it runs as called (use ``set_exploration_type`` for a stochastic actor).
+        initial_state: ``[state_dim]``, the start of every rollout.
+        samples: model rollouts per task.
+        steps: rollout length (default: the family's horizon).
+        gamma: discount of the returns.
+        seed: seeds both envs.
+        state_bound: clips the predicted states to ``[-bound, bound]`` (e.g. the offline
+            data's :func:`~iwvi.envs.simulation.offline_state_bound`), so a diverging
+            model stays finite. Both returns use the family's reward ``r(s_t, a_t)`` along
+            the trajectory (no divergence reward: this is a prediction, not planning).
+
+    Example:
+        >>> from iwvi.evaluation.controllers import pendulum_swing_up_policy
+        >>> from iwvi.models.belief import GridBelief
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> family, model = ViscousPendulum(), BAMDPModel(2, 1)
+        >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
+        >>> out = predict_behaviour(family, model, torch.zeros(3, 1), torch.zeros(3, 1),
+        ...     belief, pendulum_swing_up_policy(), torch.tensor([3.14, 0.0]), samples=2,
+        ...     steps=5)
+        >>> out.real.shape, out.simulated.shape, out.return_error().shape
+        (torch.Size([3, 6, 2]), torch.Size([3, 2, 6, 2]), torch.Size([3]))
+    """
+    num_tasks = task_loc.shape[0]
+    if task_params.shape[0] != num_tasks:
+        raise ValueError(f"task_params has {task_params.shape[0]} tasks; task_loc has {num_tasks}")
+    if samples < 1:
+        raise ValueError(f"samples={samples}; expected >= 1")
+    steps = family.horizon if steps is None else steps
+    device = task_loc.device
+    initial_state = torch.as_tensor(initial_state, dtype=torch.float32, device=device)
+    if initial_state.shape != (family.state_dim,):
+        raise ValueError(
+            f"initial_state has shape {tuple(initial_state.shape)}; expected ({family.state_dim},)"
+        )
+
+    real_env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=task_params)
+    real_env.set_seed(seed)
+    real, real_reward = _rollout_from(real_env, policy, initial_state, steps)
+
+    sim_env = SimulationBAMDPEnv(
+        family,
+        model,
+        task_loc,
+        torch.zeros_like(task_loc),
+        belief,
+        batch_size=[num_tasks * samples],
+        state_bound=state_bound,
+        sample_z=False,
+        task_assignment=torch.arange(num_tasks, device=device).repeat_interleave(samples),
+        device=device,
+    )
+    sim_env.set_seed(seed)
+    sim, sim_reward = _rollout_from(sim_env, policy, initial_state, steps)
+    return BehaviourPrediction(
+        real=real,
+        simulated=sim.reshape(num_tasks, samples, *sim.shape[1:]),
+        real_return=discounted_returns(real_reward, gamma),
+        simulated_return=discounted_returns(sim_reward, gamma).reshape(num_tasks, samples),
+    )
