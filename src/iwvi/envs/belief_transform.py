@@ -22,7 +22,8 @@ class BeliefTransform(Transform):
 
     Args:
         belief: a belief updater (``init_state``/``update``/``state_spec``).
-        state_key, action_key: keys of ``s`` and ``a``.
+        state_key: key of ``s``.
+        action_key: key of ``a``.
         belief_key: where the belief sub-tensordict lives.
 
     Example:

@@ -35,7 +35,8 @@ class SimulationBAMDPEnv(EnvBase):
     Args:
         family: the task family (reward, initial law, action bounds, horizon).
         model: the fitted :class:`~iwvi.models.BAMDPModel` (only its decoder is used).
-        task_loc, task_log_var: encodings ``[M, z_dim]`` of the offline tasks.
+        task_loc: encoding means ``μ_m`` ``[M, z_dim]`` of the offline tasks.
+        task_log_var: encoding log variances ``log σ²_m`` ``[M, z_dim]``.
         belief: a belief updater (``init_state``/``update``/``state_spec``).
         batch_size: ``[B]``.
         state_bound: ``[state_dim]`` bound on ``|s|`` (SPEC: 2× the largest ``|s|`` of the

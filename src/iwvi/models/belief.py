@@ -219,8 +219,9 @@ class BeliefUpdater(nn.Module, abc.ABC):
     Args:
         decoder: the frozen decoder (a :class:`GaussianDynamicsNet` or the
             :class:`LatentDynamicsDecoder` wrapping one).
-        prior_loc, prior_log_var: the prior ``N(loc, diag e^log_var)``, shape ``[z_dim]``;
-            ``N(0, I)`` by default.
+        prior_loc: mean of the prior ``N(loc, diag e^log_var)``, shape ``[z_dim]``; 0 by
+            default.
+        prior_log_var: its log variance, shape ``[z_dim]``; 0 (unit variance) by default.
         block_elements: size of a block of envs, in elements of its largest intermediate.
     """
 
@@ -345,14 +346,18 @@ class GridBelief(BeliefUpdater):
       at ``spacing²/12``; biased once the posterior is narrower than a cell).
 
     Args:
-        decoder, prior_loc, prior_log_var, block_elements: see :class:`BeliefUpdater`.
+        decoder: see :class:`BeliefUpdater`.
+        prior_loc: see :class:`BeliefUpdater`.
+        prior_log_var: see :class:`BeliefUpdater`.
+        block_elements: see :class:`BeliefUpdater`.
         grid_size: points per dimension (default 64, 16, 8 for ``z_dim`` 1, 2, 3).
         span: the grid covers ``prior_loc ± span · prior_std`` unless ``bounds`` is given.
         bounds: ``(low, high)`` per dimension, a fixed user range.
         fit: ``"reverse_kl"`` or ``"moments"``.
-        fit_iters, fit_nodes: steps per transition and Gauss–Hermite nodes per dimension of
-            the reverse-KL fit (default nodes: 5 for ``z_dim`` 1, else 3, which fits a 16² grid
-            1.7× faster than 5 for a 1.6× larger excess F on cartpole).
+        fit_iters: natural-gradient steps per transition of the reverse-KL fit.
+        fit_nodes: Gauss–Hermite nodes per dimension of the reverse-KL fit (default: 5 for
+            ``z_dim`` 1, else 3, which fits a 16² grid 1.7× faster than 5 for a 1.6× larger
+            excess F on cartpole).
 
     The belief cannot leave the grid's box; :meth:`set_prior` moves a prior-relative grid.
 

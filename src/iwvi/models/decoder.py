@@ -29,7 +29,9 @@ class GaussianDynamicsNet(nn.Module):
     the same ``(s, a)`` (a belief grid, a batch of tasks) pay for each part once.
 
     Args:
-        state_dim, action_dim, z_dim: sizes.
+        state_dim: size of ``s``.
+        action_dim: size of ``a``.
+        z_dim: size of ``z``.
         hidden: width H (48 pendulum, 64 cartpole).
         min_log_var: floor of the predicted log variance.
 

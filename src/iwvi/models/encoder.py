@@ -20,7 +20,9 @@ class SetEncoderNet(nn.Module):
     """``f_φ(s, a, Δs)`` per transition, aggregated over the set, then a head to ``(μ, log σ²)``.
 
     Args:
-        state_dim, action_dim, z_dim: sizes.
+        state_dim: size of ``s``.
+        action_dim: size of ``a``.
+        z_dim: size of ``z``.
         hidden: widths of ``f_φ`` and of the head (``(32, 32, 32)``).
         aggregation: ``"sum"`` (eq. 11), ``"mean"`` or ``"sqrt"`` (sum divided by √n).
         min_log_var: floor of log σ².

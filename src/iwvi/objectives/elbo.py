@@ -35,7 +35,8 @@ class ELBOLoss(LossModule):
     Args:
         model: the :class:`~iwvi.models.BAMDPModel` being fitted.
         kl_weight: ν (SPEC: 1).
-        weight_key / mask_key: optional ``[M, N]`` entries of the input.
+        weight_key: optional ``[M, N]`` entry of the input: per-transition weights.
+        mask_key: optional ``[M, N]`` entry of the input: which transitions count.
 
     Returns a TensorDict with ``loss_elbo`` (to minimise), ``nll`` (mean per-transition
     negative log-likelihood, unweighted) and ``kl`` (mean per task).

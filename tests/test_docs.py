@@ -1,0 +1,65 @@
+"""The documentation's examples run: every ```python block of docs/tutorials/*.md.
+
+Each page's blocks run in order in one namespace (a page is one script read top to bottom),
+in a fresh working directory, so the files a tutorial writes land in ``tmp_path``. The
+tutorials keep their budgets tiny so the whole module takes a few seconds. Docstring
+examples in ``src/`` run separately through ``--doctest-modules``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = REPO / "docs"
+TUTORIALS = sorted((DOCS / "tutorials").glob("*.md"))
+_BLOCK = re.compile(r"^```python\n(.*?)^```$", re.MULTILINE | re.DOTALL)
+
+
+def python_blocks(page: Path) -> list[tuple[int, str]]:
+    """``(line number, code)`` of every fenced python block of a markdown page."""
+    text = page.read_text()
+    return [(text.count("\n", 0, m.start()) + 2, m.group(1)) for m in _BLOCK.finditer(text)]
+
+
+def test_every_tutorial_has_examples():
+    assert TUTORIALS, "docs/tutorials/ has no pages"
+    for page in TUTORIALS:
+        assert python_blocks(page), f"{page.name} has no ```python block"
+
+
+@pytest.mark.parametrize("page", TUTORIALS, ids=lambda p: p.stem)
+def test_tutorial_runs(page, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("WANDB_MODE", "disabled")  # no wandb process in the test suite
+    namespace = {"__name__": "__main__"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # third-party deprecation noise is not the docs' fault
+        for line, code in python_blocks(page):
+            # padded so that a traceback's line numbers are the markdown file's
+            compiled = compile("\n" * (line - 1) + code, str(page), "exec")
+            exec(compiled, namespace)
+
+
+def test_nav_pages_exist():
+    """Every page named in mkdocs.yml's nav is in docs/ (mkdocs --strict checks this too)."""
+    nav = re.findall(r":\s*([\w/.-]+\.md)\s*$", (REPO / "mkdocs.yml").read_text(), re.MULTILINE)
+    assert nav
+    missing = [name for name in nav if not (DOCS / name).is_file()]
+    assert not missing, f"mkdocs.yml names pages that do not exist: {missing}"
+
+
+def test_readme_quickstart_matches_getting_started():
+    """The getting-started page shows the README's two Quickstart commands."""
+    readme = (REPO / "README.md").read_text()
+    fenced = re.findall(r"^```\w*\n(.*?)^```$", readme, re.MULTILINE | re.DOTALL)
+    commands = [line.split("#")[0].strip() for line in fenced[-1].splitlines() if line.strip()]
+    page = (DOCS / "getting-started.md").read_text()
+    for command in commands:
+        assert command in page, f"getting-started.md lacks the Quickstart command {command!r}"
+    assert os.path.isfile(REPO / "Makefile")
