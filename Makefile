@@ -42,6 +42,13 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks $(ARGS)
 
+# Table 1: both tasks x seeds 0-4 as one Hydra multirun, two runs side by side (joblib, one
+# thread each). A finished run resumes from its checkpoint and returns at once, so a rerun
+# only does what is missing. Other launchers: docs/performance.md, "Sweeps".
+.PHONY: table1
+table1: $(STAMP)
+	$(BIN)/python recipes/joint_opt.py -m task=pendulum,cartpole seed=0,1,2,3,4 hydra/launcher=joblib hydra.launcher.n_jobs=2
+
 # The doc site (mkdocs.yml, docs/): fails on any warning, broken link or bad reference.
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict

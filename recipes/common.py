@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import logging
+import os
 import sys
 from pathlib import Path
 
@@ -24,6 +26,7 @@ from iwvi.trainers.joint import JointTrainer
 from iwvi.utils import make_logger
 
 ConfigStore.instance().store(name="run_schema", node=RunConfig)
+log = logging.getLogger(__name__)
 
 
 def to_run_config(cfg: DictConfig) -> RunConfig:
@@ -158,6 +161,13 @@ def register_progress_hooks(trainer: JointTrainer) -> None:
 def run(cfg: DictConfig) -> dict:
     """The whole job of recipes/joint_opt.py and recipes/two_stage.py."""
     torch.set_num_threads(1)
+    # in Hydra's job log: what a launcher's worker process runs with (docs/performance.md)
+    log.info(
+        "threads: torch %d, OMP_NUM_THREADS=%s, pid %d",
+        torch.get_num_threads(),
+        os.environ.get("OMP_NUM_THREADS"),
+        os.getpid(),
+    )
     config = to_run_config(cfg)
     run_dir = prepare_run_dir(config, cfg)
     logger = make_logger(
