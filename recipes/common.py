@@ -5,12 +5,16 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
+import signal
 import sys
+from dataclasses import is_dataclass
 from pathlib import Path
 
 import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from iwvi.config import RunConfig
 from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
@@ -22,6 +26,7 @@ from iwvi.evaluation.figures import (
     plot_trajectories,
 )
 from iwvi.tasks import make_family
+from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.joint import JointTrainer
 from iwvi.utils import make_logger
 
@@ -30,8 +35,31 @@ log = logging.getLogger(__name__)
 
 
 def to_run_config(cfg: DictConfig) -> RunConfig:
-    """The typed config (validated by the dataclasses' checks)."""
-    return OmegaConf.to_object(cfg)
+    """The typed config, checked by the dataclasses before any work starts.
+
+    A bad value fails here, before the run directory, the logger or the data exist, with
+    the config section named: ``ValueError: vae_fit: FitConfig: patience=0; expected > 0``.
+    """
+    try:
+        return OmegaConf.to_object(cfg)
+    except ValueError as err:
+        section = _failing_section(cfg)
+        if isinstance(err, OmegaConfBaseException) or section is None:
+            raise  # OmegaConf's own errors carry full_key; top-level ones need no prefix
+        raise ValueError(f"{section}: {err}") from None
+
+
+def _failing_section(cfg: DictConfig, prefix: str = "") -> str | None:
+    """The deepest config section whose dataclass check fails (``penalty.fit``), if any."""
+    for key in cfg:
+        node = cfg._get_node(key)
+        if not OmegaConf.is_dict(node) or not is_dataclass(OmegaConf.get_type(node)):
+            continue
+        try:
+            OmegaConf.to_object(node)
+        except ValueError:
+            return _failing_section(node, f"{prefix}{key}.") or f"{prefix}{key}"
+    return None
 
 
 _RUNTIME_ONLY = ("progress", "overwrite", "logger")
@@ -39,8 +67,7 @@ _RUNTIME_ONLY = ("progress", "overwrite", "logger")
 
 def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:
     """Creates the run directory; refuses one that holds another config's run."""
-    run_dir = Path(config.run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = ensure_writable_dir(config.run_dir)
     saved = run_dir / "run_config.yaml"
     identity = OmegaConf.to_container(cfg, resolve=True)
     for runtime_only in _RUNTIME_ONLY:  # settings that may change between resumes
@@ -51,8 +78,11 @@ def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:
             f"run_dir {str(run_dir)!r} holds a run with another config ({saved}); "
             "choose another run_dir, or pass overwrite=true to replace it"
         )
-    if saved.exists() and saved.read_text() != current:
-        (run_dir / "checkpoint.pt").unlink(missing_ok=True)
+    if saved.exists() and saved.read_text() != current:  # overwrite=true: start afresh
+        for name in ("checkpoint.pt", "checkpoint.pt.sha256", "results.json"):
+            (run_dir / name).unlink(missing_ok=True)
+        if config.data.path is None:  # the earlier run's dataset may not be this config's
+            shutil.rmtree(run_dir / "offline_data", ignore_errors=True)
     saved.write_text(current)
     return run_dir
 
@@ -158,6 +188,29 @@ def register_progress_hooks(trainer: JointTrainer) -> None:
     trainer.register_op("on_checkpoint", report)
 
 
+KILL_AT_ENV = "IWVI_KILL_AT"
+"""Fault-injection test facility: ``IWVI_KILL_AT="<hook point>:<phase name>"`` (e.g.
+``post_ratio_fit:it2/iw0/ratio``) makes the job SIGKILL itself when that hook point of that
+phase fires, inside the phase and before its checkpoint, so tests can check that rerunning the
+same command resumes after a ``kill -9`` in any phase. Unset (always, outside tests): no op."""
+
+
+def register_kill_switch(trainer: JointTrainer) -> None:
+    """Attaches the :data:`KILL_AT_ENV` fault injection when the variable is set."""
+    target = os.environ.get(KILL_AT_ENV)
+    if not target:
+        return
+    point, _, phase_name = target.partition(":")
+    if phase_name not in {p.name for p in trainer.phases}:
+        raise ValueError(f"{KILL_AT_ENV}={target!r}: the run has no phase {phase_name!r}")
+
+    def kill(tr: JointTrainer, phase) -> None:
+        if phase.name == phase_name:
+            os.kill(os.getpid(), signal.SIGKILL)
+
+    trainer.register_op(point, kill)
+
+
 def run(cfg: DictConfig) -> dict:
     """The whole job of recipes/joint_opt.py and recipes/two_stage.py."""
     torch.set_num_threads(1)
@@ -184,6 +237,7 @@ def run(cfg: DictConfig) -> dict:
     trainer = JointTrainer(config, family, data, run_dir, logger)
     register_progress_hooks(trainer)
     register_figure_hooks(trainer, run_dir, logger)
+    register_kill_switch(trainer)
     results = trainer.train()
     summary = {
         k: results[k]

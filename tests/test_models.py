@@ -135,5 +135,5 @@ def test_model_config_validation():
         ModelConfig(z_dim=0)
     with pytest.raises(ValueError, match="aggregation='max'"):
         BAMDPModel(2, 1, ModelConfig(aggregation="max"))
-    with pytest.raises(ValueError, match=r"fit\.patience=0"):
+    with pytest.raises(ValueError, match="FitConfig: patience=0"):
         FitConfig(patience=0)

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from iwvi.models.bamdp import ModelConfig
 from iwvi.planning.config import SACConfig
 from iwvi.trainers.fitting import FitConfig
+from iwvi.utils.checks import check_field
+from iwvi.utils.checks import require as _require
 
 __all__ = [
     "BeliefConfig",
@@ -29,11 +31,6 @@ __all__ = [
 ]
 
 
-def _require(ok: bool, field_name: str, value, expected: str) -> None:
-    if not ok:
-        raise ValueError(f"{field_name}={value!r}; expected {expected}")
-
-
 @dataclass
 class DataConfig:
     """Offline data (SPEC §2)."""
@@ -48,12 +45,12 @@ class DataConfig:
     """load this saved dataset instead of collecting one"""
 
     def __post_init__(self) -> None:
-        _require(self.num_tasks >= 2, "data.num_tasks", self.num_tasks, ">= 2")
-        _require(self.num_transitions >= 1, "data.num_transitions", self.num_transitions, ">= 1")
-        _require(
+        check_field(self, "num_tasks", self.num_tasks >= 2, ">= 2")
+        check_field(self, "num_transitions", self.num_transitions >= 1, ">= 1")
+        check_field(
+            self,
+            "num_validation",
             1 <= self.num_validation < self.num_tasks,
-            "data.num_validation",
-            self.num_validation,
             f"in [1, num_tasks={self.num_tasks})",
         )
 
@@ -97,13 +94,8 @@ class PenaltyConfig:
     """optimisation of û"""
 
     def __post_init__(self) -> None:
-        _require(self.c >= 0, "penalty.c", self.c, ">= 0")
-        _require(
-            self.state_bound_factor > 0,
-            "penalty.state_bound_factor",
-            self.state_bound_factor,
-            "> 0",
-        )
+        check_field(self, "c", self.c >= 0, ">= 0")
+        check_field(self, "state_bound_factor", self.state_bound_factor > 0, "> 0")
 
 
 @dataclass
@@ -120,9 +112,13 @@ class RatioConfig:
     """optimisation of ŵ"""
 
     def __post_init__(self) -> None:
-        _require(self.oversample >= 1, "ratio.oversample", self.oversample, ">= 1")
-        lo, hi = self.clamp
-        _require(0 < lo < hi, "ratio.clamp", self.clamp, "0 < low < high")
+        check_field(self, "oversample", self.oversample >= 1, ">= 1")
+        check_field(
+            self,
+            "clamp",
+            len(self.clamp) == 2 and 0 < self.clamp[0] < self.clamp[1],
+            "(low, high) with 0 < low < high",
+        )
 
 
 @dataclass
@@ -141,12 +137,10 @@ class JointConfig:
     """start each planning phase from the previous policy"""
 
     def __post_init__(self) -> None:
-        _require(
-            self.outer_iterations >= 1, "joint.outer_iterations", self.outer_iterations, ">= 1"
-        )
-        _require(self.iw_iterations >= 1, "joint.iw_iterations", self.iw_iterations, ">= 1")
-        _require(0 <= self.alpha <= 1, "joint.alpha", self.alpha, "in [0, 1]")
-        _require(self.kl_weight >= 0, "joint.kl_weight", self.kl_weight, ">= 0")
+        check_field(self, "outer_iterations", self.outer_iterations >= 1, ">= 1")
+        check_field(self, "iw_iterations", self.iw_iterations >= 1, ">= 1")
+        check_field(self, "alpha", 0 <= self.alpha <= 1, "in [0, 1]")
+        check_field(self, "kl_weight", self.kl_weight >= 0, ">= 0")
 
 
 @dataclass
@@ -161,8 +155,8 @@ class EvalConfig:
     """discount of the reported return"""
 
     def __post_init__(self) -> None:
-        _require(self.num_tasks >= 1, "eval.num_tasks", self.num_tasks, ">= 1")
-        _require(0 < self.gamma <= 1, "eval.gamma", self.gamma, "in (0, 1]")
+        check_field(self, "num_tasks", self.num_tasks >= 1, ">= 1")
+        check_field(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
 
 
 def eval_kwargs(config: RunConfig, device=None) -> dict:
@@ -186,6 +180,9 @@ class BoundsConfig:
     oracle_transitions: int = 100_000
     """SAC budget of the oracle"""
 
+    def __post_init__(self) -> None:
+        check_field(self, "oracle_transitions", self.oracle_transitions > 0, "> 0")
+
 
 @dataclass
 class LoggerConfig:
@@ -199,8 +196,9 @@ class LoggerConfig:
     """wandb mode: offline, online or disabled"""
 
     def __post_init__(self) -> None:
-        backends = ("wandb", "csv", "none")
-        _require(self.backend in backends, "logger.backend", self.backend, f"one of {backends}")
+        backends, modes = ("wandb", "csv", "none"), ("offline", "online", "disabled")
+        check_field(self, "backend", self.backend in backends, f"one of {backends}")
+        check_field(self, "mode", self.mode in modes, f"one of {modes}")
 
 
 @dataclass
@@ -235,6 +233,21 @@ class RunConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     bounds: BoundsConfig = field(default_factory=BoundsConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+    def __post_init__(self) -> None:
+        from iwvi.tasks.registry import available_families, make_family
+
+        families = available_families()
+        check_field(
+            self,
+            "task",
+            self.task in families,
+            f"one of {families} (or a family registered with iwvi.tasks.register_family)",
+        )
+        try:  # the variant is checked by the registry; building a family costs nothing
+            make_family(self.task, variant=self.variant)
+        except ValueError as err:
+            raise ValueError(f"{type(self).__name__}: {err}") from None
 
 
 @dataclass

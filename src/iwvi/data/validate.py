@@ -41,7 +41,8 @@ def validate_dataset(
 
     The layout is a TensorDict of batch ``[M, N]`` (tasks × transitions) with float
     ``observation [M, N, S]``, ``action [M, N, A]``, ``("next", "observation") [M, N, S]``,
-    ``("next", "reward") [M, N, 1]`` and bool ``("next", "done") [M, N, 1]``; optional
+    ``("next", "reward") [M, N, 1]`` and bool ``("next", "done") [M, N, 1]`` (float means
+    ``torch.float32``, the models' dtype; ``S, A >= 1``); optional
     ``task_params [M, N, P]`` and ``task_index [M, N]``. All values must be finite, there must
     be at least 2 tasks and 1 transition per task, and, when ``family`` is given, the state
     and action sizes must match it and the actions must lie in its bounds.
@@ -59,6 +60,11 @@ def validate_dataset(
         raise DatasetError(
             f"dataset batch_size is {tuple(data.batch_size)}; expected [M, N] (tasks × transitions)"
         )
+    if any(size < 0 for size in data.batch_size):  # a lazy stack of tasks of different N
+        raise DatasetError(
+            f"dataset batch_size is {tuple(data.batch_size)}: the tasks have different numbers "
+            "of transitions (ragged); expected [M, N] with N transitions in every task"
+        )
     num_tasks, num_transitions = data.batch_size
     if num_tasks < 2:
         raise DatasetError(f"dataset has M={num_tasks} task(s); expected at least 2")
@@ -70,14 +76,20 @@ def validate_dataset(
             raise DatasetError(f"dataset is missing key {key_name(key)!r}")
 
     def tensor(key, floating: bool = True) -> torch.Tensor:
-        value = data.get(key)
+        try:
+            value = data.get(key)
+        except RuntimeError as err:  # a lazy stack whose tasks disagree on this key's shape
+            raise DatasetError(
+                f"key {key_name(key)!r} has shapes that differ across tasks (ragged): {err}"
+            ) from None
         if not isinstance(value, torch.Tensor):
             raise DatasetError(
                 f"key {key_name(key)!r} holds {type(value).__name__}; expected a tensor"
             )
-        if floating and not value.is_floating_point():
+        if floating and value.dtype != torch.float32:
             raise DatasetError(
-                f"key {key_name(key)!r} has dtype {value.dtype}; expected a float dtype"
+                f"key {key_name(key)!r} has dtype {value.dtype}; expected a float tensor of "
+                "dtype torch.float32 (the models' dtype)"
             )
         if floating and not torch.isfinite(value).all():
             bad = (~torch.isfinite(value)).sum().item()
@@ -85,7 +97,12 @@ def validate_dataset(
         return value
 
     def check_shape(key, value: torch.Tensor, trailing: tuple[int, ...] | None, what: str):
-        if value.dim() != 3 or (trailing is not None and tuple(value.shape[2:]) != trailing):
+        bad_size = value.dim() == 3 and value.shape[2] < 1
+        if (
+            value.dim() != 3
+            or bad_size
+            or (trailing is not None and tuple(value.shape[2:]) != trailing)
+        ):
             expected = f"[{num_tasks}, {num_transitions}, {what}]"
             raise DatasetError(
                 f"key {key_name(key)!r} has shape {tuple(value.shape)}; expected {expected}"
@@ -107,7 +124,9 @@ def validate_dataset(
         check_shape(OfflineKeys.task_params, tensor(OfflineKeys.task_params), None, "P")
     if OfflineKeys.task_index in keys:
         index = tensor(OfflineKeys.task_index, floating=False)
-        if index.dtype.is_floating_point or tuple(index.shape) != (num_tasks, num_transitions):
+        integer = not index.dtype.is_floating_point and not index.dtype.is_complex
+        integer = integer and index.dtype != torch.bool
+        if not integer or tuple(index.shape) != (num_tasks, num_transitions):
             raise DatasetError(
                 f"key 'task_index' has shape {tuple(index.shape)} and dtype {index.dtype}; "
                 f"expected an integer tensor of shape [{num_tasks}, {num_transitions}]"

@@ -113,7 +113,16 @@ class SimulationBAMDPEnv(EnvBase):
                 raise ValueError(f"task_assignment must index the {self.num_tasks} tasks")
         self.task_assignment = task_assignment
         self.rng = torch.Generator(device=device)
+        # sub-env steps that diverged / whose prediction was not finite (device counters, read
+        # by divergence_counts() only, so that a step never waits on the host)
+        self._diverged_steps = torch.zeros((), dtype=torch.int64, device=device)
+        self._nonfinite_steps = torch.zeros((), dtype=torch.int64, device=device)
         self._make_specs()
+
+    def divergence_counts(self) -> dict[str, int]:
+        """Sub-env steps so far that diverged (SPEC §5: clipped, ended, punished), and those
+        among them whose model prediction was not finite (NaN/inf: the state is kept)."""
+        return {"diverged": int(self._diverged_steps), "non_finite": int(self._nonfinite_steps)}
 
     @property
     def num_tasks(self) -> int:
@@ -200,12 +209,14 @@ class SimulationBAMDPEnv(EnvBase):
         truncated = step_count >= fam.horizon
         # a non-finite model prediction always counts as a divergence (and keeps the old state)
         diverged = ~torch.isfinite(next_state).all(-1, keepdim=True)
+        self._nonfinite_steps += diverged.sum()
         next_state = torch.where(diverged, state, next_state)
         if self.state_bound is not None:
             diverged = diverged | (next_state.abs() > self.state_bound).any(-1, keepdim=True)
             next_state = torch.maximum(
                 torch.minimum(next_state, self.state_bound), -self.state_bound
             )
+        self._diverged_steps += diverged.sum()
         reward = torch.where(diverged, torch.full_like(reward, self.divergence_reward), reward)
         return TensorDict(
             observation=next_state,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -9,7 +10,8 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from iwvi.models.decoder import GaussianDynamicsNet
-from iwvi.models.encoder import SetEncoderNet
+from iwvi.models.encoder import AGGREGATIONS, SetEncoderNet
+from iwvi.utils.checks import check_field
 
 __all__ = ["BAMDPModel", "ModelConfig", "aggregate_posterior_gaussian"]
 
@@ -34,10 +36,12 @@ class ModelConfig:
     """floor of every predicted log variance"""
 
     def __post_init__(self) -> None:
-        if self.z_dim < 1:
-            raise ValueError(f"model.z_dim={self.z_dim}; expected an integer >= 1")
-        if self.decoder_hidden < 1:
-            raise ValueError(f"model.decoder_hidden={self.decoder_hidden}; expected >= 1")
+        check_field(self, "z_dim", self.z_dim >= 1, "an integer >= 1")
+        check_field(self, "decoder_hidden", self.decoder_hidden >= 1, ">= 1")
+        widths = self.encoder_hidden
+        check_field(self, "encoder_hidden", len(widths) > 0 and min(widths) > 0, "positive widths")
+        check_field(self, "aggregation", self.aggregation in AGGREGATIONS, f"one of {AGGREGATIONS}")
+        check_field(self, "min_log_var", math.isfinite(self.min_log_var), "a finite float")
 
 
 class BAMDPModel(nn.Module):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from iwvi.utils.checks import check_field
+
 __all__ = ["SACConfig"]
 
 
@@ -62,23 +64,20 @@ class SACConfig:
     def __post_init__(self) -> None:
         positive = ("actor_lr", "critic_lr", "alpha", "batch_size", "utd_ratio")
         for name in (*positive, "total_transitions", "log_interval"):
-            _check(self, name, getattr(self, name) > 0, "> 0")
-        _check(self, "hidden", len(self.hidden) > 0 and min(self.hidden) > 0, "positive widths")
-        _check(self, "gamma", 0 <= self.gamma <= 1, "in [0, 1]")
-        _check(self, "tau", 0 < self.tau <= 1, "in (0, 1]")
-        _check(self, "warmup_transitions", self.warmup_transitions >= 0, ">= 0")
+            check_field(self, name, getattr(self, name) > 0, "> 0")
+        check_field(
+            self, "hidden", len(self.hidden) > 0 and min(self.hidden) > 0, "positive widths"
+        )
+        check_field(self, "gamma", 0 <= self.gamma <= 1, "in [0, 1]")
+        check_field(self, "tau", 0 < self.tau <= 1, "in (0, 1]")
+        check_field(self, "warmup_transitions", self.warmup_transitions >= 0, ">= 0")
         if self.buffer_size is not None:
-            _check(self, "buffer_size", self.buffer_size >= self.batch_size, ">= batch_size")
+            check_field(self, "buffer_size", self.buffer_size >= self.batch_size, ">= batch_size")
         if self.num_envs is not None:
-            _check(self, "num_envs", self.num_envs > 0, "> 0")
-        _check(self, "update", self.update in ("fused", "sacloss"), "'fused' or 'sacloss'")
+            check_field(self, "num_envs", self.num_envs > 0, "> 0")
+        check_field(self, "update", self.update in ("fused", "sacloss"), "'fused' or 'sacloss'")
 
     @property
     def buffer_capacity(self) -> int:
         """Replay capacity actually used."""
         return self.buffer_size if self.buffer_size is not None else self.total_transitions
-
-
-def _check(config: SACConfig, name: str, ok: bool, expected: str) -> None:
-    if not ok:
-        raise ValueError(f"SACConfig: {name}={getattr(config, name)!r}; expected {expected}")

@@ -5,12 +5,13 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
-__all__ = ["CheckpointError", "load_checkpoint", "save_checkpoint"]
+__all__ = ["CheckpointError", "ensure_writable_dir", "load_checkpoint", "save_checkpoint"]
 
 
 class CheckpointError(RuntimeError):
@@ -41,18 +42,62 @@ def save_checkpoint(state: dict[str, Any], path: str | Path) -> Path:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         for target, data in ((path, payload), (_sidecar(path), _digest(payload).encode())):
-            tmp = target.with_name(target.name + ".tmp")
-            with open(tmp, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, target)
+            _write_atomic(target, data)
     except OSError as err:
-        raise OSError(
+        raise _reworded(
+            err,
             f"could not write the checkpoint {str(path)!r} ({err.strerror or err}); "
-            "check that the run directory is writable and the disk is not full"
+            "check that the run directory is writable and the disk is not full",
         ) from err
     return path
+
+
+def _write_atomic(target: Path, data: bytes) -> None:
+    """``data`` to a temporary file, synced, then renamed over ``target``; on failure the
+    temporary file is removed and ``target`` keeps its previous content."""
+    tmp = target.with_name(target.name + ".tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def ensure_writable_dir(path: str | Path) -> Path:
+    """Creates ``path`` if needed and checks that files can be written there, or raises an
+    ``OSError`` naming it, so that a run fails before any work rather than at its first
+    checkpoint.
+
+    Example:
+        >>> import tempfile
+        >>> blocker = Path(tempfile.mkdtemp()) / "a_file"
+        >>> _ = blocker.write_text("")
+        >>> ensure_writable_dir(blocker / "run")
+        Traceback (most recent call last):
+        ...
+        NotADirectoryError: [Errno 20] run directory '...a_file/run' is not writable (Not a directory); choose another run_dir
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write_test"):
+            pass
+    except OSError as err:
+        raise _reworded(
+            err,
+            f"run directory {str(path)!r} is not writable ({err.strerror or err}); "
+            "choose another run_dir",
+        ) from err
+    return path
+
+
+def _reworded(err: OSError, message: str) -> OSError:
+    """The same kind of ``OSError`` (same errno) with a message that names the path."""
+    return OSError(err.errno, message) if err.errno is not None else OSError(message)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -10,6 +11,8 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
+
+from iwvi.utils.checks import check_field
 
 __all__ = ["EarlyStoppedFitter", "FitConfig", "FitResult"]
 
@@ -33,10 +36,10 @@ class FitConfig:
 
     def __post_init__(self) -> None:
         for name in ("lr", "patience", "max_epochs"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"fit.{name}={getattr(self, name)}; expected > 0")
-        if self.tasks_per_step is not None and self.tasks_per_step < 1:
-            raise ValueError(f"fit.tasks_per_step={self.tasks_per_step}; expected >= 1 or None")
+            check_field(self, name, getattr(self, name) > 0, "> 0")
+        if self.tasks_per_step is not None:
+            check_field(self, "tasks_per_step", self.tasks_per_step >= 1, ">= 1 or None")
+        check_field(self, "min_delta", self.min_delta >= 0, ">= 0")
 
 
 @dataclass
@@ -57,7 +60,9 @@ class EarlyStoppedFitter:
     its other scalar entries are logged as diagnostics. Batches are tensordicts whose first
     dim indexes tasks; an epoch is one pass over the training tasks in a random order. The
     validation loss is computed under ``no_grad`` with the same random numbers at every epoch
-    (a fixed seed), so epochs are compared on common noise.
+    (a fixed seed), so epochs are compared on common noise. A non-finite training or
+    validation loss stops the fit with a ``FloatingPointError`` naming the fit and the epoch
+    (``it1/vae: training loss is nan at epoch 12 ...``), after restoring the best state.
 
     Args:
         module: holds the parameters being fitted (those with ``requires_grad``).
@@ -141,6 +146,7 @@ class EarlyStoppedFitter:
             valid_terms = self.evaluate(valid, valid_seed)
             valid_loss = float(self._total(valid_terms))
             train_loss = float(running) / num_tasks
+            self._check_finite(train_loss, valid_loss, epoch, best_epoch, best_state, bar)
             history["train_loss"].append(train_loss)
             history["valid_loss"].append(valid_loss)
             self._log(train_loss, valid_terms)
@@ -153,10 +159,29 @@ class EarlyStoppedFitter:
                     train=f"{train_loss:.4g}", valid=f"{valid_loss:.4g}", best=best_epoch
                 )
         bar.close()
-        if best_epoch == 0 and not torch.isfinite(torch.tensor(best)):
-            raise FloatingPointError(f"{self.name}: the validation loss was never finite")
         self.module.load_state_dict(best_state)
         return FitResult(best_epoch, best, epoch, time.perf_counter() - start, history)
+
+    def _check_finite(
+        self,
+        train_loss: float,
+        valid_loss: float,
+        epoch: int,
+        best_epoch: int,
+        best_state: dict[str, torch.Tensor],
+        bar,
+    ) -> None:
+        """Stops the fit at the first non-finite loss (a NaN would otherwise poison Adam's
+        state and leave early stopping to restore silently); the best state is restored."""
+        for which, value in (("training", train_loss), ("validation", valid_loss)):
+            if not math.isfinite(value):
+                bar.close()
+                self.module.load_state_dict(best_state)
+                raise FloatingPointError(
+                    f"{self.name}: {which} loss is {value} at epoch {epoch} "
+                    f"(the parameters of epoch {best_epoch} were restored); check the data "
+                    "for extreme values or lower the learning rate"
+                )
 
     def _log(self, train_loss: float, valid_terms: TensorDictBase) -> None:
         self.logged_epochs += 1

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,9 +32,10 @@ from iwvi.objectives.ratio import DensityRatioLoss
 from iwvi.planning import SACPlanner
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.builders import make_belief
-from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
+from iwvi.trainers.checkpoint import ensure_writable_dir, load_checkpoint, save_checkpoint
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitResult
 from iwvi.trainers.model_fit import fit_vae
+from iwvi.utils.logging import SafeLogger
 
 __all__ = ["HOOK_POINTS", "JointTrainer", "Phase"]
 
@@ -85,7 +87,8 @@ class JointTrainer:
         family: the task family of the data.
         data: the ``[M, N]`` offline dataset (validated here).
         run_dir: where the checkpoint and ``results.json`` are written.
-        logger: a ``torchrl.record.loggers.Logger`` (or ``None``).
+        logger: a ``torchrl.record.loggers.Logger`` (or ``None``), wrapped in a
+            :class:`~iwvi.utils.SafeLogger`: its failures become warnings.
         target_policy: policy evaluation (Sect. V-A) instead of optimisation: the model is
             fitted for this fixed policy (it generates the simulated occupancy data of every
             importance-weighted round) and the run has no penalty, planning or evaluation
@@ -101,6 +104,8 @@ class JointTrainer:
         logger=None,
         target_policy: TensorDictModuleBase | None = None,
     ) -> None:
+        if logger is not None and not isinstance(logger, SafeLogger):
+            logger = SafeLogger(logger)  # a failing logger must not stop training
         self.config, self.family, self.logger = config, family, logger
         self.target_policy = target_policy
         self.data = validate_dataset(data, family).to(config.device)
@@ -167,6 +172,7 @@ class JointTrainer:
     # -- running -----------------------------------------------------------------------------
     def train(self) -> dict[str, Any]:
         """Runs (or resumes) every phase and returns the results dict."""
+        ensure_writable_dir(self.run_dir)  # fail now, not at the first checkpoint
         if self.checkpoint_path.exists():
             self.load_state_dict(load_checkpoint(self.checkpoint_path))
         for index, phase in enumerate(self.phases):
@@ -289,7 +295,17 @@ class JointTrainer:
         init = self.policy_state if cfg.joint.warm_start_policy else None
         planner = self._make_planner(init, seed=int(torch.randint(2**31 - 1, ())))
         stats = planner.train(progress=cfg.progress)
-        self.policy_state = planner.policy_state()
+        name = f"it{iteration}/planning"
+        _check_divergence(name, planner.env.divergence_counts(), stats, self.results)
+        policy_state = planner.policy_state()
+        bad = [key for key, value in policy_state.items() if not torch.isfinite(value).all()]
+        if bad:
+            raise FloatingPointError(
+                f"{name}: SAC diverged; non-finite parameters {bad[:3]} after "
+                f"{int(stats['transitions'])} transitions (losses: actor {stats['loss_actor']}, "
+                f"critic {stats['loss_qvalue']})"
+            )
+        self.policy_state = policy_state
         self.results["iterations"].setdefault(str(iteration), {})["planning"] = {
             k: float(v) for k, v in stats.items()
         }
@@ -297,6 +313,12 @@ class JointTrainer:
 
     def _evaluate(self, iteration: int) -> None:
         result = self._evaluate_policy(self._policy(), self._belief())
+        bad = (~torch.isfinite(result.per_task)).nonzero().flatten().tolist()
+        if bad:
+            raise FloatingPointError(
+                f"it{iteration}/evaluation: the real return is not finite on "
+                f"{len(bad)} of {result.per_task.numel()} tasks (first: task {bad[0]})"
+            )
         self.last_evaluation = result
         entry = self.results["iterations"].setdefault(str(iteration), {})
         entry["eval"] = result.summary()
@@ -484,3 +506,21 @@ class JointTrainer:
             setattr(self, key, state[key])
         self.h_min, self.kappa = state["h_min"], state["kappa"]
         self.policy_state, self.results = state["policy_state"], state["results"]
+
+
+def _check_divergence(
+    name: str, counts: dict[str, int], stats: dict[str, float], results: dict[str, Any]
+) -> None:
+    """Records a planning phase's diverged simulated steps (SPEC §5 handles them: clipped,
+    ended, punished) and warns, naming the phase, when model predictions were not finite."""
+    results["phases"].setdefault(name, {}).update(
+        diverged_steps=counts["diverged"], non_finite_steps=counts["non_finite"]
+    )
+    if counts["non_finite"]:
+        warnings.warn(
+            f"{name}: {counts['non_finite']} simulated steps (of {int(stats['transitions'])} "
+            "transitions) had non-finite model predictions; each ended its episode as a "
+            "divergence (SPEC §5)",
+            RuntimeWarning,
+            stacklevel=2,
+        )
