@@ -2,7 +2,8 @@
 
 Each page's blocks run in order in one namespace (a page is one script read top to bottom),
 in a fresh working directory, so the files a tutorial writes land in ``tmp_path``. The
-tutorials keep their budgets tiny so the whole module takes a few seconds. Docstring
+tutorials keep their budgets tiny (the module takes about 15 s on one idle core); they are
+marked slow because one of them runs the trainer end to end. Docstring
 examples in ``src/`` run separately through ``--doctest-modules``.
 """
 
@@ -33,6 +34,7 @@ def test_every_tutorial_has_examples():
         assert python_blocks(page), f"{page.name} has no ```python block"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", TUTORIALS, ids=lambda p: p.stem)
 def test_tutorial_runs(page, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
