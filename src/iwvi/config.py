@@ -6,12 +6,14 @@ structured configs), so a typo or a wrong type in an override fails before any w
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 from iwvi.models.bamdp import ModelConfig
 from iwvi.planning.config import SACConfig
 from iwvi.trainers.fitting import FitConfig
+from iwvi.trainers.prior_fit import VAMP_FIT
 from iwvi.utils.checks import check_field
 from iwvi.utils.checks import require as _require
 
@@ -68,10 +70,30 @@ class BeliefConfig:
     """the grid covers prior_loc ± grid_span · prior_std"""
     iterations: int = 2
     """optimiser steps per transition (variational and filter beliefs)"""
+    prior: str = "gaussian"
+    """β⁰: gaussian (the Gaussian fit of the aggregate posterior) or vamp (a VampPrior of
+    pseudo_inputs components; the grid belief uses the mixture, the others its moment-matched
+    Gaussian)"""
+    pseudo_inputs: int = 16
+    """K: pseudo-input sets of the VampPrior"""
+    pseudo_input_size: int | None = None
+    """transitions per pseudo-input set; None: N, the offline tasks' set size"""
+    prior_fit: FitConfig = field(default_factory=lambda: dataclasses.replace(VAMP_FIT))
+    """optimisation of the pseudo-inputs (full-batch Adam, early-stopped on validation tasks)"""
 
     def __post_init__(self) -> None:
         kinds = ("grid", "filter", "variational")
         _require(self.kind in kinds, "belief.kind", self.kind, f"one of {kinds}")
+        priors = ("gaussian", "vamp")
+        _require(self.prior in priors, "belief.prior", self.prior, f"one of {priors}")
+        _require(self.pseudo_inputs >= 1, "belief.pseudo_inputs", self.pseudo_inputs, ">= 1")
+        if self.pseudo_input_size is not None:
+            _require(
+                self.pseudo_input_size >= 1,
+                "belief.pseudo_input_size",
+                self.pseudo_input_size,
+                ">= 1 or None",
+            )
         if self.grid_size is not None:
             _require(self.grid_size >= 2, "belief.grid_size", self.grid_size, ">= 2 or None")
         _require(self.grid_span > 0, "belief.grid_span", self.grid_span, "> 0")

@@ -12,6 +12,7 @@ from iwvi.models.belief import (
 from iwvi.models.decoder import GaussianDynamicsNet, LatentDynamicsDecoder, gaussian_log_prob
 from iwvi.models.encoder import AGGREGATIONS, SetEncoder, SetEncoderNet, task_batch
 from iwvi.models.nets import Affine, mlp
+from iwvi.models.prior import GaussianMixture, VampPrior, mixture_log_prob
 
 __all__ = [
     "AGGREGATIONS",
@@ -22,14 +23,17 @@ __all__ = [
     "BruteForceBelief",
     "GaussianDynamicsNet",
     "GaussianFilterBelief",
+    "GaussianMixture",
     "GridBelief",
     "LatentDynamicsDecoder",
     "ModelConfig",
     "SetEncoder",
     "SetEncoderNet",
+    "VampPrior",
     "VariationalBelief",
     "aggregate_posterior_gaussian",
     "gaussian_log_prob",
+    "mixture_log_prob",
     "mlp",
     "task_batch",
 ]

@@ -358,8 +358,14 @@ class GridBelief(BeliefUpdater):
         fit_nodes: Gauss–Hermite nodes per dimension of the reverse-KL fit (default: 5 for
             ``z_dim`` 1, else 3, which fits a 16² grid 1.7× faster than 5 for a 1.6× larger
             excess F on cartpole).
+        prior_density: any prior log-density ``z [..., d] → [...]`` (e.g. a
+            :class:`~iwvi.models.GaussianMixture` β⁰), evaluated once on the grid. The grid
+            posterior and F then use it exactly; the Gaussian ``(prior_loc, prior_log_var)``
+            (e.g. its moment-matched Gaussian) places the grid and is the belief at ``t = 0``.
+            None (default): the Gaussian is the prior.
 
-    The belief cannot leave the grid's box; :meth:`set_prior` moves a prior-relative grid.
+    The belief cannot leave the grid's box; :meth:`set_prior` moves a prior-relative grid
+    (and keeps ``prior_density``).
 
     Example:
         >>> net = GaussianDynamicsNet(2, 1, 1)
@@ -383,6 +389,7 @@ class GridBelief(BeliefUpdater):
         fit_iters: int = 2,
         fit_nodes: int | None = None,
         block_elements: int = 2**19,
+        prior_density: ZFunction | None = None,
     ) -> None:
         z_dim = _as_net(decoder).z_dim
         if z_dim > MAX_GRID_Z_DIM:
@@ -412,6 +419,9 @@ class GridBelief(BeliefUpdater):
         self.register_buffer("grid", torch.zeros(grid_size**z_dim, z_dim))
         self.register_buffer("grid_low", torch.zeros(z_dim))
         self.register_buffer("grid_step", torch.ones(z_dim))
+        self.prior_density = prior_density
+        # prior_density − the Gaussian prior's log density on the grid; None: no density
+        self.register_buffer("log_prior_excess", None, persistent=False)
         self._set_quadrature(fit_nodes or (5 if z_dim == 1 else 3))
         self.register_buffer("_stencil", torch.arange(-1, 3), persistent=False)
         self.register_buffer("_basis", torch.tensor(_CATMULL_ROM), persistent=False)
@@ -438,6 +448,8 @@ class GridBelief(BeliefUpdater):
         self.grid.copy_(torch.cartesian_prod(*axes).reshape(-1, self.z_dim))
         self.grid_low.copy_(low)
         self.grid_step.copy_((high - low) / (self.grid_size - 1))
+        if self.prior_density is not None:
+            self.log_prior_excess = self.prior_density(self.grid) - self._log_gaussian_prior()
 
     def _extra_state(self, batch_size: torch.Size) -> dict[str, torch.Tensor]:
         return {"log_lik": self.prior_loc.new_zeros(*batch_size, self.num_points)}
@@ -446,12 +458,14 @@ class GridBelief(BeliefUpdater):
         per_env = self.num_points * self.decoder.hidden.out_features
         log_lik = belief["log_lik"] + self._in_blocks(self._log_lik, per_env, state, action, delta)
         log_lik = log_lik - log_lik.amax(-1, keepdim=True)
-        loc, log_var = self._moments(log_lik)
+        # the log posterior is target + the Gaussian prior's log density (up to a constant)
+        target = log_lik if self.log_prior_excess is None else log_lik + self.log_prior_excess
+        loc, log_var = self._moments(target)
         if self.fit == "reverse_kl":  # from the previous belief and from the moments
             locs, log_vars, values = minimise_free_energy(
                 torch.stack((belief["loc"], loc), -2),
                 torch.stack((belief["log_var"], log_var), -2),
-                lambda z: -self._interpolate(log_lik, z),
+                lambda z: -self._interpolate(target, z),
                 self.prior_loc,
                 self.prior_log_var,
                 self.nodes,
@@ -475,11 +489,14 @@ class GridBelief(BeliefUpdater):
         loc, log_var = dec.out(hidden).chunk(2, -1)
         return gaussian_log_prob(delta.unsqueeze(-2), loc, log_var.clamp_min(dec.min_log_var))
 
+    def _log_gaussian_prior(self) -> torch.Tensor:
+        """The Gaussian prior's log density on the grid, up to a constant, ``[G]``."""
+        return -0.5 * ((self.grid - self.prior_loc).square() * torch.exp(-self.prior_log_var)).sum(
+            -1
+        )
+
     def _moments(self, log_lik: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        log_prior = -0.5 * (
-            (self.grid - self.prior_loc).square() * torch.exp(-self.prior_log_var)
-        ).sum(-1)
-        prob = torch.softmax(log_lik + log_prior, -1)
+        prob = torch.softmax(log_lik + self._log_gaussian_prior(), -1)
         offset = self.grid - self.prior_loc  # centred for numerical accuracy
         mean = prob @ offset
         var = (prob @ offset.square() - mean.square()).clamp_min(self.grid_step.square() / 12)

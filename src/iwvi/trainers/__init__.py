@@ -2,5 +2,14 @@
 
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitConfig, FitResult
 from iwvi.trainers.model_fit import encode_tasks, fit_vae
+from iwvi.trainers.prior_fit import VampPriorLoss, fit_vamp_prior
 
-__all__ = ["EarlyStoppedFitter", "FitConfig", "FitResult", "encode_tasks", "fit_vae"]
+__all__ = [
+    "EarlyStoppedFitter",
+    "FitConfig",
+    "FitResult",
+    "VampPriorLoss",
+    "encode_tasks",
+    "fit_vae",
+    "fit_vamp_prior",
+]

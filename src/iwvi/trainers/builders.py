@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
 from iwvi.config import BeliefConfig
@@ -17,8 +19,13 @@ def make_belief(
     prior_loc: torch.Tensor,
     prior_log_var: torch.Tensor,
     horizon: int,
+    prior_density: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> BeliefUpdater:
     """The belief updater named by ``config.kind`` over ``decoder`` with the given prior.
+
+    ``prior_density`` (e.g. the VampPrior's :class:`~iwvi.models.GaussianMixture`) is the
+    exact prior of the grid belief; the filter and variational beliefs need a Gaussian prior
+    and use ``(prior_loc, prior_log_var)`` alone (pass the mixture's moment-matched Gaussian).
 
     Example:
         >>> from iwvi.models import GaussianDynamicsNet
@@ -28,7 +35,12 @@ def make_belief(
     """
     if config.kind == "grid":
         return GridBelief(
-            decoder, prior_loc, prior_log_var, grid_size=config.grid_size, span=config.grid_span
+            decoder,
+            prior_loc,
+            prior_log_var,
+            grid_size=config.grid_size,
+            span=config.grid_span,
+            prior_density=prior_density,
         )
     if config.kind == "filter":
         return GaussianFilterBelief(decoder, prior_loc, prior_log_var, num_iters=config.iterations)

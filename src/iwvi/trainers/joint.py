@@ -27,6 +27,7 @@ from iwvi.evaluation.bounds import evaluate_bounds
 from iwvi.evaluation.real import EvalResult, evaluate_in_real_bamdp
 from iwvi.models.bamdp import BAMDPModel, aggregate_posterior_gaussian
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
+from iwvi.models.prior import GaussianMixture
 from iwvi.objectives.penalty import PenaltyLoss, kappa, min_nll, model_nll
 from iwvi.objectives.ratio import DensityRatioLoss
 from iwvi.planning import SACPlanner
@@ -35,6 +36,7 @@ from iwvi.trainers.builders import make_belief
 from iwvi.trainers.checkpoint import ensure_writable_dir, load_checkpoint, save_checkpoint
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitResult
 from iwvi.trainers.model_fit import fit_vae
+from iwvi.trainers.prior_fit import fit_vamp_prior
 from iwvi.utils.logging import SafeLogger
 
 __all__ = ["HOOK_POINTS", "JointTrainer", "Phase"]
@@ -124,6 +126,7 @@ class JointTrainer:
         self.state_bound = offline_state_bound(self.data, config.penalty.state_bound_factor)
         self.task_loc = self.task_log_var = None
         self.prior_loc = self.prior_log_var = None
+        self.prior_mixture: GaussianMixture | None = None  # β⁰ with belief.prior=vamp
         self.h_min = self.kappa = None
         self.ratio_weight: torch.Tensor | None = None  # ŵ on the offline data, α = 1
         self.policy_state: dict | None = None
@@ -260,8 +263,8 @@ class JointTrainer:
 
     def _fit_penalty(self, iteration: int) -> None:
         cfg = self.config
-        self.prior_loc, self.prior_log_var = aggregate_posterior_gaussian(
-            self.task_loc, self.task_log_var
+        self.prior_loc, self.prior_log_var, self.prior_mixture = self._fit_prior(
+            f"it{iteration}/prior"
         )
         data = self.data.clone(False)
         data["task_loc"] = self.task_loc.unsqueeze(1).expand(*data.batch_size, -1)
@@ -389,11 +392,38 @@ class JointTrainer:
 
     def _belief(self):
         """The online belief; before the first penalty phase (policy evaluation has none)
-        its prior β⁰ is the Gaussian fit of the current encodings."""
-        prior = (self.prior_loc, self.prior_log_var)
+        its prior β⁰ is fitted to the current encodings."""
+        prior = (self.prior_loc, self.prior_log_var, self.prior_mixture)
         if self.prior_loc is None:
-            prior = aggregate_posterior_gaussian(self.task_loc, self.task_log_var)
-        return make_belief(self.config.belief, self.model.decoder, *prior, self.family.horizon)
+            prior = self._fit_prior()
+        loc, log_var, mixture = prior
+        return make_belief(
+            self.config.belief, self.model.decoder, loc, log_var, self.family.horizon, mixture
+        )
+
+    def _fit_prior(
+        self, name: str | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, GaussianMixture | None]:
+        """β⁰ of the current encodings: ``(loc, log_var, None)``, the Gaussian fit of the
+        aggregate posterior; or with ``belief.prior=vamp``, ``(loc, log_var, mixture)``: the
+        VampPrior (its fit recorded as phase ``name``) and its moment-matched Gaussian."""
+        cfg = self.config
+        if cfg.belief.prior == "gaussian":
+            return (*aggregate_posterior_gaussian(self.task_loc, self.task_log_var), None)
+        mixture, result = fit_vamp_prior(
+            self.model.encoder,
+            self.data,
+            self.task_loc,
+            self.task_log_var,
+            num_components=cfg.belief.pseudo_inputs,
+            set_size=cfg.belief.pseudo_input_size,
+            num_validation=cfg.data.num_validation,
+            config=cfg.belief.prior_fit,
+            seed=cfg.seed,
+        )
+        if name is not None:
+            self._record_fit(name, result)
+        return (*mixture.moments(), mixture)
 
     def _make_planner(self, init_state: dict | None, seed: int) -> SACPlanner:
         cfg = self.config
@@ -482,6 +512,7 @@ class JointTrainer:
             "task_log_var": self.task_log_var,
             "prior_loc": self.prior_loc,
             "prior_log_var": self.prior_log_var,
+            "prior_mixture": None if self.prior_mixture is None else self.prior_mixture.state(),
             "h_min": self.h_min,
             "kappa": self.kappa,
             "ratio_weight": self.ratio_weight,
@@ -504,6 +535,8 @@ class JointTrainer:
             getattr(self, name)._normalization_fitted = flag
         for key in ("task_loc", "task_log_var", "prior_loc", "prior_log_var", "ratio_weight"):
             setattr(self, key, state[key])
+        mixture = state.get("prior_mixture")  # absent from checkpoints of gaussian-prior runs
+        self.prior_mixture = None if mixture is None else GaussianMixture(**mixture)
         self.h_min, self.kappa = state["h_min"], state["kappa"]
         self.policy_state, self.results = state["policy_state"], state["results"]
 
