@@ -1,45 +1,77 @@
-"""Runs every side-by-side benchmark and writes the combined table to benchmarks/results.json.
+"""Runs every side-by-side benchmark; prints one table and writes it to benchmarks/results.json.
 
-python -m benchmarks                # all of them (several minutes, one thread)
-python -m benchmarks real_env sim_env
+Each suite runs in its own process (one torch thread), so its peak memory (RSS) is its own.
+Every row has: figure, ours, baseline (what it is), ratio, peak_rss_mb.
+
+    python -m benchmarks                      # all of them (~15 minutes on this machine)
+    python -m benchmarks sim_env sac          # some of them
+    python -m benchmarks --quick              # smaller measurements, for a smoke check
 """
 
 from __future__ import annotations
 
-import importlib
+import argparse
+import json
+import os
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
-from benchmarks.common import setup, write_json
+from benchmarks.common import print_table, write_json
 
 SUITES = {
-    "real_env": "benchmarks.bench_real_env",
-    "sim_env": "benchmarks.bench_sim_env",
-    "sac": "benchmarks.bench_sac",
-    "belief": "benchmarks.bench_belief",
+    "sim_env": ("benchmarks.bench_sim_env", [], ["--batches", "1,256", "--brute-force-steps", "3"]),
+    "sac": ("benchmarks.bench_sac", [], ["--quick"]),
+    "fit": ("benchmarks.bench_fit", [], ["--epochs", "2"]),
+    "eval": ("benchmarks.bench_eval", [], ["--loop-tasks", "2"]),
+    "real_env": ("benchmarks.bench_real_env", [], []),
+    "belief": ("benchmarks.bench_belief", [], None),
+    "joint": ("benchmarks.bench_joint", [], []),
 }
+"""name: (module, arguments, arguments with --quick; None: skipped with --quick)"""
+COLUMNS = ["suite", "figure", "ours", "baseline", "ratio", "baseline_is", "peak_rss_mb"]
 
 
-def main(names: list[str]) -> dict:
-    setup()
-    unknown = sorted(set(names) - set(SUITES))
+def run_suite(name: str, quick: bool) -> list[dict]:
+    """Runs one suite in a fresh process and returns its table rows."""
+    module, args, quick_args = SUITES[name]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "rows.json"
+        code = (
+            "import json, sys, importlib; from benchmarks.common import setup, table_rows; "
+            f"setup(); m = importlib.import_module({module!r}); "
+            f"rows = table_rows(m, m.main({quick_args if quick else args!r})); "
+            f"open({str(out)!r}, 'w').write(json.dumps(rows))"
+        )
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
+        subprocess.run([sys.executable, "-c", code], check=True, env=env)
+        rows = json.loads(out.read_text())
+    return [{"suite": name, **row} for row in rows]
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("suites", nargs="*", help=f"some of {sorted(SUITES)}")
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--out", type=Path, default=Path(__file__).with_name("results.json"))
+    args = parser.parse_args(argv)
+    unknown = sorted(set(args.suites) - set(SUITES))
     if unknown:
         raise SystemExit(f"unknown benchmark(s) {unknown}; expected some of {sorted(SUITES)}")
-    results = {}
-    for name in names or list(SUITES):
+    rows = []
+    for name in args.suites or list(SUITES):
+        if args.quick and SUITES[name][2] is None:
+            print(f"\n== {name}: skipped with --quick ==", flush=True)
+            continue
         print(f"\n== {name} ==", flush=True)
-        module = importlib.import_module(SUITES[name])
-        results[name] = module.main([]) if _takes_argv(module) else module.main()
-    write_json(results, Path(__file__).with_name("results.json"))
-    return results
-
-
-def _takes_argv(module) -> bool:
-    """Scripts with an argparse ``main(argv)`` get an empty argv (their defaults)."""
-    import inspect
-
-    return "argv" in inspect.signature(module.main).parameters
+        rows += run_suite(name, args.quick)
+    print("\n== all benchmarks (one torch thread per process) ==")
+    print_table(rows, COLUMNS)
+    write_json(rows, args.out)
+    print(f"written: {args.out}")
+    return rows
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()

@@ -94,6 +94,29 @@ def main(argv: list[str] | None = None) -> dict:
     return {"rows": results}
 
 
+def table_rows(result: dict) -> list[dict]:
+    """Rows of the suite table: each updater at each batch size vs brute force at B = 1."""
+    from benchmarks.common import peak_rss_mb
+
+    rows = []
+    brute = {r["z_dim"]: r[1] for r in result["rows"] if r["method"].startswith("brute")}
+    for r in result["rows"]:
+        if r["method"].startswith("brute"):
+            continue
+        for b in (k for k in r if isinstance(k, int)):
+            rows.append(
+                {
+                    "figure": f"belief {r['method']}, z_dim {r['z_dim']}, B={b} (transitions/s)",
+                    "ours": r[b],
+                    "baseline": brute[r["z_dim"]],
+                    "baseline_is": "brute-force optimisation per step, B=1",
+                    "ratio": r[b] / brute[r["z_dim"]],
+                    "peak_rss_mb": peak_rss_mb(),
+                }
+            )
+    return rows
+
+
 def print_table(rows: list[dict], batch_sizes: list[int]) -> None:
     cols = "".join(f"{f'B={b}':>11}" for b in batch_sizes)
     ratios = "".join(f"{f'×bf B={b}':>13}" for b in batch_sizes)

@@ -48,7 +48,7 @@ def gym_loop_rate(task: str, batch: int) -> float:
     return best_rate(run)
 
 
-def main() -> list[dict]:
+def main(argv: list[str] | None = None) -> list[dict]:
     setup()
     rows = []
     for task in ("pendulum", "cartpole"):

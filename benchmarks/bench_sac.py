@@ -81,12 +81,19 @@ def profile_fused(bf16: bool, updates: int = 20, rows: int = 12) -> str:
     return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=rows)
 
 
-def main(profile: bool = False) -> dict[str, dict[str, float]]:
+def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     """Runs the benchmark, prints tables and returns ``{"updates_per_s", "loop_*"}``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--profile", action="store_true", help="print torch.profiler tables")
+    parser.add_argument("--quick", action="store_true", help="fewer, shorter blocks")
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    results = {"updates_per_s": update_rates()}
+    rounds, transitions = (2, 256) if args.quick else (8, 1_024)
+    results = {"updates_per_s": update_rates(rounds=rounds)}
     for num_envs in (1, 8):
-        results[f"loop_transitions_per_s_B{num_envs}"] = loop_rates(num_envs)
+        results[f"loop_transitions_per_s_B{num_envs}"] = loop_rates(num_envs, transitions)
     ref = results["updates_per_s"]["sacloss (eager, reference)"]
     print("\nSAC update, 256x256, batch 256, obs 4, action 1, torch threads = 1")
     print(f"{'variant':30s} {'updates/s':>10s} {'ratio':>7s}")
@@ -98,14 +105,37 @@ def main(profile: bool = False) -> dict[str, dict[str, float]]:
         print(f"{'variant':30s} {'transitions/s':>14s}")
         for name, rate in results[key].items():
             print(f"{name:30s} {rate:14.1f}")
-    if profile:
+    if args.profile:
         for bf16 in (False, True):
             print(f"\nprofile of the fused update, bf16={bf16}")
             print(profile_fused(bf16))
     return results
 
 
-if __name__ == "__main__":
-    import sys
+def table_rows(results: dict[str, dict[str, float]]) -> list[dict]:
+    """Rows of the suite table: each update variant and planner loop vs eager ``SACLoss``."""
+    from benchmarks.common import peak_rss_mb
 
-    main(profile="--profile" in sys.argv)
+    reference = "sacloss (eager, reference)"
+    rows = []
+    for key, unit in [("updates_per_s", "updates/s")] + [
+        (f"loop_transitions_per_s_B{b}", f"loop transitions/s, B={b}") for b in (1, 8)
+    ]:
+        base = results[key][reference]
+        for name, rate in results[key].items():
+            if name != reference:
+                rows.append(
+                    {
+                        "figure": f"SAC {name} ({unit})",
+                        "ours": rate,
+                        "baseline": base,
+                        "baseline_is": "eager TorchRL SACLoss",
+                        "ratio": rate / base,
+                        "peak_rss_mb": peak_rss_mb(),
+                    }
+                )
+    return rows
+
+
+if __name__ == "__main__":
+    main()

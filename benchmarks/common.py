@@ -51,3 +51,9 @@ def _fmt(value) -> str:
 def write_json(rows, path: str | Path) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(rows, indent=2))
+
+
+def table_rows(module, result) -> list[dict]:
+    """A suite's result as table rows: its own ``table_rows`` when it has one."""
+    convert = getattr(module, "table_rows", None)
+    return convert(result) if convert is not None else list(result)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import resource
 import time
 import warnings
 from collections.abc import Callable
@@ -186,7 +187,9 @@ class JointTrainer:
             start = time.perf_counter()
             phase.run()
             seconds = time.perf_counter() - start
-            self.results["phases"].setdefault(phase.name, {})["seconds"] = round(seconds, 2)
+            record = self.results["phases"].setdefault(phase.name, {})
+            record["seconds"] = round(seconds, 2)
+            record["peak_rss_mb"] = round(_peak_rss_mb(), 1)  # of the process, so far
             self._log_scalar(f"{phase.name}/seconds", seconds)
             self.completed = index + 1
             self._call("post_phase", phase)
@@ -557,3 +560,8 @@ def _check_divergence(
             RuntimeWarning,
             stacklevel=2,
         )
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process so far (MB; Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
