@@ -126,14 +126,21 @@ class VampPrior(nn.Module):
         num_components: int,
         set_size: int | None = None,
         generator: torch.Generator | None = None,
+        task_loc: torch.Tensor | None = None,
     ) -> VampPrior:
         """Pseudo-inputs initialised as random subsets of ``set_size`` transitions (default:
-        all ``N``) of ``num_components`` random tasks of an offline ``[M, N]`` dataset."""
+        all ``N``) of ``num_components`` tasks of an offline ``[M, N]`` dataset: random tasks,
+        or, given their encodings ``task_loc [M, d]``, tasks spread over the encodings
+        (greedy farthest-point selection from a random first task), so that no region of the
+        aggregate posterior starts far from every component."""
         state = data["observation"]
         x = torch.cat((state, data["action"], data["next", "observation"] - state), -1)
         num_tasks, num_transitions = x.shape[:2]
         set_size = set_size or num_transitions
-        tasks = _sample_indices(num_tasks, num_components, generator)
+        if task_loc is None or num_components > num_tasks:
+            tasks = _sample_indices(num_tasks, num_components, generator)
+        else:
+            tasks = _farthest_points(task_loc, num_components, generator)
         steps = torch.stack(
             [_sample_indices(num_transitions, set_size, generator) for _ in range(num_components)]
         )
@@ -155,6 +162,18 @@ class VampPrior(nn.Module):
     def mixture(self) -> GaussianMixture:
         """The current components as a fixed :class:`GaussianMixture`."""
         return GaussianMixture(*self.components())
+
+
+def _farthest_points(points: torch.Tensor, k: int, generator: torch.Generator | None):
+    """``k`` row indices of ``points [n, d]``: a random one, then each the farthest from those
+    chosen (standardised coordinates)."""
+    x = (points - points.mean(0)) / points.std(0).clamp_min(1e-12)
+    chosen = [int(torch.randint(len(x), (), generator=generator))]
+    distance = (x - x[chosen[0]]).square().sum(-1)
+    for _ in range(k - 1):
+        chosen.append(int(distance.argmax()))
+        distance = torch.minimum(distance, (x - x[chosen[-1]]).square().sum(-1))
+    return torch.tensor(chosen)
 
 
 def _sample_indices(n: int, k: int, generator: torch.Generator | None) -> torch.Tensor:

@@ -57,7 +57,8 @@ def fit_vamp_prior(
     """Fits ``K = num_components`` pseudo-input sets to the encodings of an ``[M, N]`` dataset.
 
     The pseudo-inputs start as random subsets of ``set_size`` transitions (default ``N``, the
-    set size the encoder was trained on) of random training tasks, and Adam minimises
+    set size the encoder was trained on) of training tasks spread over the encodings
+    (:meth:`~iwvi.models.VampPrior.from_data`), and Adam minimises
     :class:`VampPriorLoss` on the encodings ``(task_loc, task_log_var) [M, d]`` of the tasks
     ``num_validation..M-1`` (default: the last 80%), early-stopped by
     :class:`~iwvi.trainers.EarlyStoppedFitter` on the held-out tasks ``0..num_validation-1``
@@ -92,7 +93,9 @@ def fit_vamp_prior(
         with torch.random.fork_rng(devices=devices):
             torch.manual_seed(seed)
             generator = torch.Generator().manual_seed(seed)
-            prior = VampPrior.from_data(encoder, data[nv:], num_components, set_size, generator)
+            prior = VampPrior.from_data(
+                encoder, data[nv:], num_components, set_size, generator, task_loc[nv:]
+            )
             fitter = EarlyStoppedFitter(
                 prior, VampPriorLoss(prior, samples), config or VAMP_FIT, "prior", progress=False
             )
