@@ -250,7 +250,8 @@ class RunConfig:
     penalty: PenaltyConfig = field(default_factory=PenaltyConfig)
     ratio: RatioConfig = field(default_factory=RatioConfig)
     sac: SACConfig = field(default_factory=lambda: SACConfig(num_envs=8))
-    """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates"""
+    """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates; the
+    trainer runs it on ``device`` (``sac.device`` is for the planner used on its own)"""
     joint: JointConfig = field(default_factory=JointConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     bounds: BoundsConfig = field(default_factory=BoundsConfig)

@@ -335,7 +335,9 @@ class JointTrainer:
         cfg = self.config
         oracle = None
         if cfg.bounds.oracle:
-            oracle = dataclasses.replace(cfg.sac, total_transitions=cfg.bounds.oracle_transitions)
+            oracle = dataclasses.replace(
+                cfg.sac, total_transitions=cfg.bounds.oracle_transitions, device=str(self.device)
+            )
         self.results["bounds"] = evaluate_bounds(
             self.family,
             self._eval_kwargs(),
@@ -430,7 +432,7 @@ class JointTrainer:
 
     def _make_planner(self, init_state: dict | None, seed: int) -> SACPlanner:
         cfg = self.config
-        sac = dataclasses.replace(cfg.sac, seed=seed)
+        sac = dataclasses.replace(cfg.sac, seed=seed, device=str(self.device))
         env = SimulationBAMDPEnv(
             self.family,
             self.model,
