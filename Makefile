@@ -49,6 +49,14 @@ bench: $(STAMP)
 table1: $(STAMP)
 	$(BIN)/python recipes/joint_opt.py -m task=pendulum,cartpole seed=0,1,2,3,4 hydra/launcher=joblib hydra.launcher.n_jobs=2
 
+# Policy evaluation (Sect. V-A) over 5 seeds, then the reproduction report (docs/results.md).
+.PHONY: policy-eval report
+policy-eval: $(STAMP)
+	$(BIN)/python recipes/policy_evaluation.py -m seed=0,1,2,3,4 hydra/launcher=joblib hydra.launcher.n_jobs=2
+
+report: $(STAMP)
+	$(BIN)/python recipes/report.py $(ARGS)
+
 # The doc site (mkdocs.yml, docs/): fails on any warning, broken link or bad reference.
 docs: $(DOCS_STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
