@@ -11,7 +11,8 @@ Pieces (pendulum sizes: state 2, action 1, default widths, one torch thread):
 Axes: tasks ``M`` (10 … 10,000), transitions per task ``N`` (50 … 2,000), batch ``B``
 (1 … 4,096), ``z_dim`` (1 … 8). Each (piece, axis) runs in a fresh process over increasing
 sizes, so the process's peak RSS after a point is that point's peak; the table reports it
-minus the RSS before the first point (``mem_mb``). Times are the best of repeats within a
+minus the RSS before the first point (``mem_mb``; the smallest size is run once before that baseline, so imports and lazy
+initialisation are not counted). Times are the best of repeats within a
 short budget per point. ``fit`` gives the log-log slope of time per call against the axis
 over all points and over the upper half (the asymptotic growth: 1 = linear).
 
@@ -190,12 +191,18 @@ def worker(piece: str, axis: str, variant: str, values: list[int], budget: float
     torch.manual_seed(0)
     _, fixed = AXES[piece, axis, variant]
     key = {"z_dim": "z"}.get(axis, axis)
+    make = PIECES[piece]
+
+    def build(value: int) -> tuple[Callable[[], object], int]:
+        sizes = {**fixed, key: value}
+        return make(sizes, variant) if variant else make(sizes)
+
+    build(values[0])[0]()  # imports and lazy initialisation before the memory baseline
     base_rss = _rss_mb()
     rows = []
     for value in values:
         sizes = {**fixed, key: value}
-        make = PIECES[piece]
-        fn, units = make(sizes, variant) if variant else make(sizes)
+        fn, units = build(value)
         seconds = best_time(fn, budget)
         rows.append(
             {
@@ -265,8 +272,13 @@ def plot(rows: list[dict], path: Path) -> None:
             pts = [r for r in rows if (r["piece"], r["variant"]) == key and r["axis"] == axis]
             label = "/".join(k for k in key if k)
             xs = [r["value"] for r in pts]
-            axs[0, col].loglog(xs, [1e3 * r["seconds"] for r in pts], "o-", label=label)
-            axs[1, col].semilogx(xs, [r["mem_mb"] for r in pts], "o-", label=label)
+            ms = [1e3 * r["seconds"] for r in pts]
+            if axis == "z_dim":  # exponential growth: a straight line on log-linear axes
+                axs[0, col].semilogy(xs, ms, "o-", label=label)
+                axs[1, col].plot(xs, [r["mem_mb"] for r in pts], "o-", label=label)
+            else:
+                axs[0, col].loglog(xs, ms, "o-", label=label)
+                axs[1, col].semilogx(xs, [r["mem_mb"] for r in pts], "o-", label=label)
         axs[0, col].set_title(f"time per call vs {axis}")
         axs[0, col].set_ylabel("ms per call")
         axs[1, col].set_ylabel("peak RSS increase (MB)")
