@@ -65,3 +65,16 @@ def test_readme_quickstart_matches_getting_started():
     for command in commands:
         assert command in page, f"getting-started.md lacks the Quickstart command {command!r}"
     assert os.path.isfile(REPO / "Makefile")
+
+
+def test_every_module_is_in_the_api_reference():
+    """A new module of src/iwvi must get a ``::: iwvi.x.y`` entry in docs/reference/."""
+    src = REPO / "src"
+    modules = {
+        ".".join(path.relative_to(src).with_suffix("").parts)
+        for path in (src / "iwvi").rglob("*.py")
+        if path.name != "__init__.py" and not path.name.startswith("_")
+    }
+    text = "\n".join(p.read_text() for p in (DOCS / "reference").glob("*.md"))
+    documented = set(re.findall(r"^::: (iwvi[\w.]*)", text, flags=re.M))
+    assert sorted(modules - documented) == []
