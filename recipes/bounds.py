@@ -29,6 +29,9 @@ def main(cfg: DictConfig) -> None:
     torch.set_num_threads(1)
     config = to_run_config(cfg)
     run_dir = Path(config.run_dir)
+    out = run_dir / "bounds.json"
+    if out.exists() and not config.overwrite:
+        raise FileExistsError(f"{out} exists; choose another run_dir or pass overwrite=true")
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     family = make_family(config.task, variant=config.variant)
@@ -41,7 +44,7 @@ def main(cfg: DictConfig) -> None:
         progress=config.progress,
         device=config.device,
     )
-    (run_dir / "bounds.json").write_text(json.dumps(bounds, indent=2))
+    out.write_text(json.dumps(bounds, indent=2))
     print(json.dumps({name: round(b["mean"], 2) for name, b in bounds.items()}))
 
 

@@ -1,8 +1,8 @@
 """Collects finished runs into results/ and the generated tables of docs/results.md.
 
 Reads ``<runs>/joint/<task>/seed*/results.json`` (Table 1: two-stage = iteration 1, joint =
-the last iteration, paired on the same evaluation tasks), ``<runs>/bounds/<task>/seed0``
-(the oracle) and ``<runs>/policy_evaluation/pendulum/seed*`` (Sect. V-A). It copies each
+the last iteration, paired on the same evaluation tasks), ``<runs>/bounds/<task>/seed0/bounds.json``
+(the oracle, from recipes/bounds.py) and ``<runs>/policy_evaluation/pendulum/seed*`` (Sect. V-A). It copies each
 run's results (without the per-epoch learning curves) to ``results/<task>/<kind>_seed<k>.json``,
 copies the paper's figures to ``docs/figures/``, and rewrites the part of docs/results.md
 between the ``<!-- generated:begin -->`` and ``<!-- generated:end -->`` markers; the text
@@ -106,7 +106,7 @@ def table1(runs: Path, out_results: Path) -> list[str]:
                 continue
             _copy_result(result, out_results / task / f"joint_seed{seed}.json")
             rows.append((seed, result))
-        bounds = _load(runs / "bounds" / task / "seed0" / "results.json")
+        bounds = _load(runs / "bounds" / task / "seed0" / "bounds.json")
         if bounds is not None:
             _copy_result(bounds, out_results / task / "bounds_seed0.json")
         if not rows:

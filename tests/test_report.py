@@ -41,7 +41,10 @@ def test_table_is_aggregated_over_seeds_and_text_around_it_is_kept(report, tmp_p
     unfinished = _run(-50.0, -5.0, 45.0)
     del unfinished["joint_return"]
     _write(runs / "joint" / "pendulum" / "seed2", unfinished)
-    _write(runs / "bounds" / "pendulum" / "seed0", {"oracle": {"mean": -5.0}})
+    (runs / "bounds" / "pendulum" / "seed0").mkdir(parents=True)
+    (runs / "bounds" / "pendulum" / "seed0" / "bounds.json").write_text(
+        '{"oracle": {"mean": -5.0}}'
+    )
     doc = tmp_path / "results.md"
     doc.write_text(
         "# Results\n\nwritten by hand\n\n<!-- generated:begin -->\nold\n"
