@@ -764,3 +764,18 @@ def test_overwrite_starts_afresh_with_its_own_data(tmp_path):
     fresh = collect_offline_dataset(ViscousPendulum(), 6, 30, seed=5)
     assert torch.equal(data["action"], fresh["action"])
     assert second["iterations"]["1"]["eval"] != first["iterations"]["1"]["eval"]
+
+
+def test_bounds_recipe_refuses_to_overwrite_earlier_bounds(tmp_path):
+    saved = tmp_path / "bounds.json"
+    saved.write_text('{"oracle": {"mean": -9.0}}')
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    recipe = REPO / "recipes" / "bounds.py"
+    out = subprocess.run(
+        [sys.executable, str(recipe), f"run_dir={tmp_path}", "progress=false"],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode != 0 and "bounds.json exists" in out.stderr
+    assert saved.read_text() == '{"oracle": {"mean": -9.0}}'
