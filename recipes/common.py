@@ -87,6 +87,20 @@ def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:
     return run_dir
 
 
+def make_run_logger(config: RunConfig, run_dir: Path, cfg: DictConfig):
+    """The run's torchrl logger (``None`` for ``logger.backend=none``), its hparams logged."""
+    logger = make_logger(
+        config.logger.backend,
+        run_dir,
+        f"{config.name}_{config.task}_seed{config.seed}",
+        project=config.logger.project,
+        mode=config.logger.mode,
+    )
+    if logger is not None:
+        logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
+    return logger
+
+
 def make_data(config: RunConfig, run_dir: Path):
     """The offline dataset: loaded from data.path, from the run directory, or collected."""
     family = make_family(config.task, variant=config.variant)
@@ -223,15 +237,7 @@ def run(cfg: DictConfig) -> dict:
     )
     config = to_run_config(cfg)
     run_dir = prepare_run_dir(config, cfg)
-    logger = make_logger(
-        config.logger.backend,
-        run_dir,
-        f"{config.name}_{config.task}_seed{config.seed}",
-        project=config.logger.project,
-        mode=config.logger.mode,
-    )
-    if logger is not None:
-        logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
+    logger = make_run_logger(config, run_dir, cfg)
     torch.manual_seed(config.seed)
     family, data = make_data(config, run_dir)
     trainer = JointTrainer(config, family, data, run_dir, logger)

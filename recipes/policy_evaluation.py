@@ -24,9 +24,16 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.config_store import ConfigStore
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from common import make_data, prepare_run_dir, register_figure_hooks, register_progress_hooks
+from common import (
+    make_data,
+    make_run_logger,
+    prepare_run_dir,
+    register_figure_hooks,
+    register_progress_hooks,
+    to_run_config,
+)
 from iwvi.config import PolicyEvaluationRunConfig
 from iwvi.evaluation.controllers import pendulum_swing_up_policy
 from iwvi.evaluation.figures import (
@@ -36,7 +43,6 @@ from iwvi.evaluation.figures import (
 )
 from iwvi.evaluation.prediction import predict_behaviour
 from iwvi.trainers.joint import JointTrainer
-from iwvi.utils import make_logger
 
 ConfigStore.instance().store(name="policy_evaluation_schema", node=PolicyEvaluationRunConfig)
 
@@ -109,7 +115,7 @@ def register_prediction_hooks(trainer: JointTrainer, config: PolicyEvaluationRun
 def run_policy_evaluation(cfg: DictConfig) -> dict:
     """The whole job: data, fixed-policy trainer with its hooks, results.json."""
     torch.set_num_threads(1)
-    config: PolicyEvaluationRunConfig = OmegaConf.to_object(cfg)
+    config: PolicyEvaluationRunConfig = to_run_config(cfg)
     if config.task != "pendulum":
         raise ValueError(f"task={config.task!r}; the policy-evaluation target is the pendulum's")
     if config.joint.outer_iterations != 2:
@@ -118,13 +124,7 @@ def run_policy_evaluation(cfg: DictConfig) -> dict:
             "(plain VI, then the importance-weighted rounds)"
         )
     run_dir = prepare_run_dir(config, cfg)
-    logger = make_logger(
-        config.logger.backend,
-        run_dir,
-        f"{config.name}_{config.task}_seed{config.seed}",
-        project=config.logger.project,
-        mode=config.logger.mode,
-    )
+    logger = make_run_logger(config, run_dir, cfg)
     torch.manual_seed(config.seed)
     family, data = make_data(config, run_dir)
     target = pendulum_swing_up_policy(config.prediction.target_viscosity)
