@@ -62,7 +62,30 @@ def _failing_section(cfg: DictConfig, prefix: str = "") -> str | None:
     return None
 
 
-_RUNTIME_ONLY = ("progress", "overwrite", "logger")
+_RUNTIME_ONLY = ("progress", "overwrite", "logger", "run_dir")
+"""Settings that may change between resumes (``run_dir``: the same place, spelled another way)."""
+
+
+def config_conflicts(saved: dict, current: dict, prefix: str = "") -> list[str]:
+    """``key: saved → current`` for every setting of ``current`` that differs from ``saved``.
+
+    A key that ``saved`` lacks is a field added to the config since that run was made; new
+    fields default to the earlier behaviour, so they are not conflicts.
+
+    Example:
+        >>> config_conflicts({"a": 1, "b": {"c": 2}}, {"a": 1, "b": {"c": 3}, "new": 0})
+        ['b.c: 2 → 3']
+    """
+    conflicts = []
+    for key, old in saved.items():
+        name = f"{prefix}{key}"
+        if key not in current:
+            conflicts.append(f"{name}: {old!r} → (removed)")
+        elif isinstance(old, dict) and isinstance(current[key], dict):
+            conflicts += config_conflicts(old, current[key], f"{name}.")
+        elif old != current[key]:
+            conflicts.append(f"{name}: {old!r} → {current[key]!r}")
+    return conflicts
 
 
 def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:
@@ -70,20 +93,26 @@ def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:
     run_dir = ensure_writable_dir(config.run_dir)
     saved = run_dir / "run_config.yaml"
     identity = OmegaConf.to_container(cfg, resolve=True)
-    for runtime_only in _RUNTIME_ONLY:  # settings that may change between resumes
+    for runtime_only in _RUNTIME_ONLY:
         identity.pop(runtime_only, None)
-    current = OmegaConf.to_yaml(OmegaConf.create(identity))
-    if saved.exists() and saved.read_text() != current and not config.overwrite:
+    conflicts = []
+    if saved.exists():
+        earlier = OmegaConf.to_container(OmegaConf.load(saved), resolve=True)
+        for runtime_only in _RUNTIME_ONLY:
+            earlier.pop(runtime_only, None)
+        conflicts = config_conflicts(earlier, identity)
+    if conflicts and not config.overwrite:
         raise FileExistsError(
-            f"run_dir {str(run_dir)!r} holds a run with another config ({saved}); "
-            "choose another run_dir, or pass overwrite=true to replace it"
+            f"run_dir {str(run_dir)!r} holds a run with another config ({saved}: "
+            f"{'; '.join(conflicts[:3])}); choose another run_dir, or pass overwrite=true "
+            "to replace it"
         )
-    if saved.exists() and saved.read_text() != current:  # overwrite=true: start afresh
+    if conflicts:  # overwrite=true: start afresh
         for name in ("checkpoint.pt", "checkpoint.pt.sha256", "results.json"):
             (run_dir / name).unlink(missing_ok=True)
         if config.data.path is None:  # the earlier run's dataset may not be this config's
             shutil.rmtree(run_dir / "offline_data", ignore_errors=True)
-    saved.write_text(current)
+    saved.write_text(OmegaConf.to_yaml(OmegaConf.create(identity)))
     return run_dir
 
 

@@ -41,7 +41,7 @@ from iwvi.evaluation.figures import (
     plot_encoding_vs_params,
     plot_offline_log_ratio,
 )
-from iwvi.evaluation.prediction import predict_behaviour
+from iwvi.evaluation.prediction import predict_behaviour, real_behaviour
 from iwvi.trainers.joint import JointTrainer
 
 ConfigStore.instance().store(name="policy_evaluation_schema", node=PolicyEvaluationRunConfig)
@@ -97,19 +97,28 @@ def register_prediction_hooks(trainer: JointTrainer, config: PolicyEvaluationRun
                 num_validation=nv,
             ),
         }
-        if label == "iw_vi":
-            paths["log_w"] = plot_offline_log_ratio(
-                tr.data["observation"],
-                tr.ratio_weight.log(),
-                figures / "fig3_log_w.png",
-                title="log ŵ on the offline data (last IW round), target policy in black",
-                overlay=prediction.real,
-            )
         if logger is not None:
             for name, path in paths.items():
                 logger.log_image(f"prediction/{label}/{name}", path, step=tr.completed)
 
+    def log_ratio_figure(tr: JointTrainer, phase) -> None:
+        """Fig. 3 from the final state (so a rerun of a finished run redraws it)."""
+        params = tr.data["task_params"][:, 0]
+        real, _ = real_behaviour(
+            tr.family, params, tr.target_policy, config.prediction.initial_state, seed=config.seed
+        )
+        path = plot_offline_log_ratio(
+            tr.data["observation"],
+            tr.ratio_weight.log(),
+            figures / "fig3_log_w.png",
+            title="log ŵ on the offline data (last IW round), target policy in black",
+            overlay=real,
+        )
+        if logger is not None:
+            logger.log_image("prediction/iw_vi/log_w", path, step=tr.completed)
+
     trainer.register_op("post_model_fit", predict)
+    trainer.register_op("post_train", log_ratio_figure)
 
 
 def run_policy_evaluation(cfg: DictConfig) -> dict:

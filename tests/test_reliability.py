@@ -779,3 +779,19 @@ def test_bounds_recipe_refuses_to_overwrite_earlier_bounds(tmp_path):
     )
     assert out.returncode != 0 and "bounds.json exists" in out.stderr
     assert saved.read_text() == '{"oracle": {"mean": -9.0}}'
+
+
+def test_a_run_made_before_a_config_field_existed_is_resumed_not_refused(tmp_path):
+    from omegaconf import OmegaConf
+
+    from common import prepare_run_dir, to_run_config
+
+    cfg = _compose(f"run_dir={tmp_path}")
+    run_dir = prepare_run_dir(to_run_config(cfg), cfg)
+    saved = OmegaConf.load(run_dir / "run_config.yaml")
+    del saved.belief["prior"]  # as written by a version without belief.prior
+    (run_dir / "run_config.yaml").write_text(OmegaConf.to_yaml(saved))
+    assert recipe.prepare_run_dir(recipe.to_run_config(cfg), cfg) == run_dir
+    other = _compose(f"run_dir={tmp_path}", "joint.alpha=0.5")
+    with pytest.raises(FileExistsError, match=r"joint.alpha: 0.2 → 0.5"):
+        recipe.prepare_run_dir(recipe.to_run_config(other), other)

@@ -74,12 +74,20 @@ def plot_offline_log_ratio(
     ``overlay`` ``[tasks, T, state_dim]`` (e.g. the target policy's real behaviour)."""
     fig, ax = plt.subplots(figsize=(5, 4))
     flat_s = states.reshape(-1, states.shape[-1]).cpu()
+    flat_w = log_ratio.reshape(-1).cpu()
+    order = flat_w.argsort()  # the largest weights drawn last, on top
     art = ax.scatter(
-        flat_s[:, dims[0]], flat_s[:, dims[1]], c=log_ratio.reshape(-1).cpu(), s=2, cmap="viridis"
+        flat_s[order, dims[0]], flat_s[order, dims[1]], c=flat_w[order], s=2, cmap="viridis"
     )
     if overlay is not None:
-        for path_states in overlay.cpu():
+        overlay = overlay.cpu()
+        for path_states in overlay:
             ax.plot(path_states[:, dims[0]], path_states[:, dims[1]], color="k", lw=0.4)
+        # frame the overlaid behaviour (the offline data may spread much wider)
+        low, high = overlay[..., dims].amin((0, 1)), overlay[..., dims].amax((0, 1))
+        margin = 0.25 * (high - low).clamp_min(1e-3)
+        ax.set_xlim(low[0] - margin[0], high[0] + margin[0])
+        ax.set_ylim(low[1] - margin[1], high[1] + margin[1])
     fig.colorbar(art, ax=ax, label="log ŵ")
     ax.set_xlabel(f"s[{dims[0]}]")
     ax.set_ylabel(f"s[{dims[1]}]")

@@ -21,7 +21,7 @@ from iwvi.models.belief import BeliefUpdater
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
 
-__all__ = ["BehaviourPrediction", "predict_behaviour"]
+__all__ = ["BehaviourPrediction", "predict_behaviour", "real_behaviour"]
 
 
 @dataclass
@@ -60,6 +60,36 @@ def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
     states = torch.cat([rollout["observation"][:, :1], rollout["next", "observation"]], 1)
     action = env.family.clip_action(rollout["action"])
     return states, env.family.reward(rollout["observation"], action)
+
+
+@torch.no_grad()
+def real_behaviour(
+    family: TaskFamily,
+    task_params: torch.Tensor,
+    policy: TensorDictModuleBase,
+    initial_state: torch.Tensor,
+    steps: int | None = None,
+    seed: int = 0,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """States ``[M, T + 1, S]`` and rewards ``[M, T]`` of ``policy`` from ``initial_state``
+    in the real MDP of each task (``task_params`` ``[M, param_dim]``), all in one env.
+
+    Example:
+        >>> from iwvi.evaluation.controllers import pendulum_swing_up_policy
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> states, rewards = real_behaviour(ViscousPendulum(), torch.zeros(2, 1),
+        ...     pendulum_swing_up_policy(), torch.tensor([3.14, 0.0]), steps=4)
+        >>> states.shape, rewards.shape
+        (torch.Size([2, 5, 2]), torch.Size([2, 4]))
+    """
+    steps = family.horizon if steps is None else steps
+    device = task_params.device
+    initial_state = torch.as_tensor(initial_state, dtype=torch.float32, device=device)
+    env = TaskFamilyEnv(
+        family, batch_size=[task_params.shape[0]], device=device, params=task_params
+    )
+    env.set_seed(seed)
+    return _rollout_from(env, policy, initial_state, steps)
 
 
 @torch.no_grad()
@@ -122,9 +152,7 @@ def predict_behaviour(
             f"initial_state has shape {tuple(initial_state.shape)}; expected ({family.state_dim},)"
         )
 
-    real_env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=task_params)
-    real_env.set_seed(seed)
-    real, real_reward = _rollout_from(real_env, policy, initial_state, steps)
+    real, real_reward = real_behaviour(family, task_params, policy, initial_state, steps, seed)
 
     sim_env = SimulationBAMDPEnv(
         family,
