@@ -147,7 +147,7 @@ def policy_evaluation(runs: Path, out_results: Path) -> list[str]:
         "task (prediction = mean of 8 model samples with z = μ_m), averaged over the 100 tasks.",
         "",
         "| seed | return MAE, standard VI | return MAE, IW-VI | RMSE standard / IW | "
-        "Spearman(μ, viscosity) standard / IW |",
+        "Spearman ρ(μ, viscosity), absolute (the sign of z is arbitrary): standard / IW |",
         "|---|---|---|---|---|",
     ]
     maes = {"standard_vi": [], "iw_vi": []}
@@ -162,7 +162,8 @@ def policy_evaluation(runs: Path, out_results: Path) -> list[str]:
         spearman = result.get("encoder_spearman", {})
         fits = sorted(spearman, key=lambda name: ("iw" in name, name))
         rho = (
-            f"{spearman[fits[0]]['z0_vs_viscosity']:.2f} / {spearman[fits[-1]]['z0_vs_viscosity']:.2f}"
+            f"{abs(spearman[fits[0]]['z0_vs_viscosity']):.2f} / "
+            f"{abs(spearman[fits[-1]]['z0_vs_viscosity']):.2f}"
             if fits
             else "—"
         )
