@@ -15,7 +15,7 @@ import time
 
 import torch
 
-from benchmarks.common import peak_rss_mb, print_table, setup
+from benchmarks.common import comparison_row, print_table, setup
 from iwvi.config import BeliefConfig
 from iwvi.evaluation import evaluate_in_real_bamdp, make_evaluation_env
 from iwvi.models import BAMDPModel
@@ -45,14 +45,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
         evaluate_in_real_bamdp(family, actor, belief, num_tasks=1, seed=100 + m)
     loop = (time.perf_counter() - start) * 100 / args.loop_tasks
     rows = [
-        {
-            "figure": "real-BAMDP evaluation, 100 tasks × 200 steps (s)",
-            "ours": ours,
-            "baseline": loop,
-            "baseline_is": f"one task at a time (timed on {args.loop_tasks}, ×{100 / args.loop_tasks:g})",
-            "ratio": loop / ours,
-            "peak_rss_mb": peak_rss_mb(),
-        }
+        comparison_row(
+            "real-BAMDP evaluation, 100 tasks × 200 steps (s)",
+            ours,
+            loop,
+            f"one task at a time (timed on {args.loop_tasks}, ×{100 / args.loop_tasks:g})",
+            ratio=loop / ours,
+        )
     ]
     print_table(rows, ["figure", "ours", "baseline", "ratio", "baseline_is"])
     return rows

@@ -18,7 +18,7 @@ import time
 import torch
 from tensordict import TensorDict
 
-from benchmarks.common import peak_rss_mb, print_table, setup
+from benchmarks.common import comparison_row, print_table, setup
 from iwvi.data import collect_offline_dataset, split_tasks
 from iwvi.models import BAMDPModel
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
@@ -76,14 +76,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         ours = _rate(module, loss_fn, fit_data, 4, args.epochs)
         base = _rate(module, loss_fn, fit_data, 1, args.epochs)
         rows.append(
-            {
-                "figure": f"{name} fit, 80 tasks × 200 (epochs/s)",
-                "ours": ours,
-                "baseline": base,
-                "baseline_is": "one task per step",
-                "ratio": ours / base,
-                "peak_rss_mb": peak_rss_mb(),
-            }
+            comparison_row(
+                f"{name} fit, 80 tasks × 200 (epochs/s)", ours, base, "one task per step"
+            )
         )
     print_table(rows, ["figure", "ours", "baseline", "ratio", "baseline_is"])
     return rows

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 import iwvi.tasks  # noqa: F401  (registers the gymnasium ids)
-from benchmarks.common import best_rate, peak_rss_mb, print_table, setup
+from benchmarks.common import best_rate, comparison_row, print_table, setup
 from iwvi.tasks import TaskFamilyEnv, make_family
 
 GYM_ID = {"pendulum": "iwvi/ViscousPendulum-v0", "cartpole": "iwvi/CartpoleSwingUp-v0"}
@@ -56,14 +56,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
             ours = batched_rate(task, batch)
             base = gym_loop_rate(task, batch)
             rows.append(
-                {
-                    "figure": f"real env {task} B={batch} (transitions/s)",
-                    "ours": ours,
-                    "baseline": base,
-                    "baseline_is": f"{batch} gymnasium envs in a Python loop",
-                    "ratio": ours / base,
-                    "peak_rss_mb": peak_rss_mb(),
-                }
+                comparison_row(
+                    f"real env {task} B={batch} (transitions/s)",
+                    ours,
+                    base,
+                    f"{batch} gymnasium envs in a Python loop",
+                )
             )
     print_table(rows, ["figure", "ours", "baseline", "ratio", "baseline_is"])
     return rows

@@ -57,3 +57,17 @@ def table_rows(module, result) -> list[dict]:
     """A suite's result as table rows: its own ``table_rows`` when it has one."""
     convert = getattr(module, "table_rows", None)
     return convert(result) if convert is not None else list(result)
+
+
+def comparison_row(
+    figure: str, ours: float, baseline: float, baseline_is: str, ratio: float | None = None
+) -> dict:
+    """One table row; ``ratio`` defaults to ours / baseline (pass it for times: lower is better)."""
+    return {
+        "figure": figure,
+        "ours": ours,
+        "baseline": baseline,
+        "baseline_is": baseline_is,
+        "ratio": ours / baseline if ratio is None else ratio,
+        "peak_rss_mb": peak_rss_mb(),
+    }
