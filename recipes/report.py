@@ -1,12 +1,16 @@
 """Collects finished runs into results/ and the generated tables of docs/results.md.
 
-Reads ``<runs>/joint/<task>/seed*/results.json`` (Table 1: two-stage = iteration 1, joint =
-the last iteration, paired on the same evaluation tasks), ``<runs>/bounds/<task>/seed0/bounds.json``
-(the oracle, from recipes/bounds.py) and ``<runs>/policy_evaluation/pendulum/seed*`` (Sect. V-A). It copies each
-run's results (without the per-epoch learning curves) to ``results/<task>/<kind>_seed<k>.json``,
-copies the paper's figures to ``docs/figures/``, and rewrites the part of docs/results.md
-between the ``<!-- generated:begin -->`` and ``<!-- generated:end -->`` markers; the text
-around them is left as written.
+First it copies every finished run under ``<runs>`` into ``results/`` (without the per-epoch
+learning curves): ``<runs>/joint/<task>/seed*/results.json`` (Table 1: two-stage = iteration 1,
+joint = the last iteration, paired on the same evaluation tasks) to
+``results/<task>/joint_seed<k>.json``, ``<runs>/bounds/<task>/seed0/bounds.json`` (the oracle,
+from recipes/bounds.py) to ``results/<task>/bounds_seed0.json`` and
+``<runs>/policy_evaluation/pendulum/seed*`` (Sect. V-A) to
+``results/pendulum/policy_evaluation_seed<k>.json``. The tables are then made from
+``results/``, so runs recorded there earlier count even when their run directories are gone.
+It copies the paper's figures from the seed-0 runs to ``docs/figures/`` and rewrites the part
+of docs/results.md between the ``<!-- generated:begin -->`` and ``<!-- generated:end -->``
+markers; the text around them is left as written.
 
     python recipes/report.py                # from ./runs
     python recipes/report.py --runs /elsewhere/runs
@@ -75,13 +79,40 @@ def _seed_dirs(root: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
+def _recorded(results: Path, task: str, kind: str) -> list[tuple[int, dict]]:
+    """``(seed, result)`` of every ``results/<task>/<kind>_seed<k>.json``, by seed."""
+    prefix = f"{kind}_seed"
+    found = []
+    for path in (results / task).glob(f"{prefix}*.json"):
+        seed = path.stem[len(prefix) :]
+        if seed.isdigit():
+            found.append((int(seed), json.loads(path.read_text())))
+    return sorted(found, key=lambda item: item[0])
+
+
 def _copy_result(result: dict, dest: Path) -> None:
     dest.parent.mkdir(parents=True, exist_ok=True)
     slim = {k: v for k, v in result.items() if k != "curves"}
     dest.write_text(json.dumps(slim, indent=1) + "\n")
 
 
-def table1(runs: Path, out_results: Path) -> list[str]:
+def collect(runs: Path, out_results: Path) -> None:
+    """Copies every finished run under ``runs`` into ``out_results`` (see the module doc)."""
+    for task in TASKS:
+        for seed, path in _seed_dirs(runs / "joint" / task):
+            result = _load(path / "results.json")
+            if result is not None and "joint_return" in result:
+                _copy_result(result, out_results / task / f"joint_seed{seed}.json")
+        bounds = _load(runs / "bounds" / task / "seed0" / "bounds.json")
+        if bounds is not None:
+            _copy_result(bounds, out_results / task / "bounds_seed0.json")
+    for seed, path in _seed_dirs(runs / "policy_evaluation" / "pendulum"):
+        result = _load(path / "results.json")
+        if result is not None and "iw_vi" in result.get("prediction", {}):
+            _copy_result(result, out_results / "pendulum" / f"policy_evaluation_seed{seed}.json")
+
+
+def table1(results: Path) -> list[str]:
     lines = ["## Table 1 (generated)", ""]
     lines += [
         "Discounted return (γ = 0.99) over 100 fresh real tasks per seed, deterministic policy,",
@@ -99,16 +130,8 @@ def table1(runs: Path, out_results: Path) -> list[str]:
         "|---|---|---|---|---|---|---|",
     ]
     for task in TASKS:
-        rows = []
-        for seed, path in _seed_dirs(runs / "joint" / task):
-            result = _load(path / "results.json")
-            if result is None or "joint_return" not in result:
-                continue
-            _copy_result(result, out_results / task / f"joint_seed{seed}.json")
-            rows.append((seed, result))
-        bounds = _load(runs / "bounds" / task / "seed0" / "bounds.json")
-        if bounds is not None:
-            _copy_result(bounds, out_results / task / "bounds_seed0.json")
+        rows = _recorded(results, task, "joint")
+        bounds = _load(results / task / "bounds_seed0.json")
         if not rows:
             lines.append(f"| {task} | 0 | | not run yet | | | | | |")
             continue
@@ -139,7 +162,7 @@ def table1(runs: Path, out_results: Path) -> list[str]:
     return lines + per_seed
 
 
-def policy_evaluation(runs: Path, out_results: Path) -> list[str]:
+def policy_evaluation(results: Path) -> list[str]:
     lines = ["", "## Policy evaluation (generated)", ""]
     lines += [
         "Target policy: swing-up with a PD catch designed for zero viscosity, from (π, 0), in",
@@ -151,11 +174,7 @@ def policy_evaluation(runs: Path, out_results: Path) -> list[str]:
         "|---|---|---|---|---|",
     ]
     maes = {"standard_vi": [], "iw_vi": []}
-    for seed, path in _seed_dirs(runs / "policy_evaluation" / "pendulum"):
-        result = _load(path / "results.json")
-        if result is None or "iw_vi" not in result.get("prediction", {}):
-            continue
-        _copy_result(result, out_results / "pendulum" / f"policy_evaluation_seed{seed}.json")
+    for seed, result in _recorded(results, "pendulum", "policy_evaluation"):
         pred = result["prediction"]
         for label in maes:
             maes[label].append(pred[label]["return_mae"])
@@ -188,6 +207,7 @@ def copy_figures(runs: Path, dest: Path) -> list[str]:
         source = runs / kind / task / "seed0" / "figures" / name
         if source.exists():
             shutil.copyfile(source, dest / target)
+        if (dest / target).exists():  # copied now or by an earlier report
             lines.append(f"- [{target}](figures/{target}) ({kind}, {task}: `{name}`)")
     return lines
 
@@ -212,8 +232,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not args.runs.is_dir():
         raise SystemExit(f"--runs {args.runs}: not a directory")
-    lines = table1(args.runs, args.results)
-    lines += policy_evaluation(args.runs, args.results)
+    collect(args.runs, args.results)
+    lines = table1(args.results)
+    lines += policy_evaluation(args.results)
     lines += copy_figures(args.runs, args.doc.parent / "figures")
     write_section(args.doc, lines)
     print("\n".join(lines))

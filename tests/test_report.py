@@ -67,3 +67,20 @@ def test_table_is_aggregated_over_seeds_and_text_around_it_is_kept(report, tmp_p
 def test_missing_runs_dir_is_named(report, tmp_path):
     with pytest.raises(SystemExit, match="not a directory"):
         report.main(["--runs", str(tmp_path / "nope")])
+
+
+def test_runs_recorded_earlier_count_when_their_run_dirs_are_gone(report, tmp_path):
+    runs, results = tmp_path / "runs", tmp_path / "res"
+    _write(runs / "joint" / "cartpole" / "seed0", _run(-30.0, -20.0, 10.0))
+    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(tmp_path / "a.md")])
+    # a later session: seed 0's run dir is gone, seed 1 is new; a reduced-budget record
+    # (joint_sac20k_seed0.json) is not a Table 1 seed
+    (runs / "joint" / "cartpole" / "seed0" / "results.json").unlink()
+    _write(runs / "joint" / "cartpole" / "seed1", _run(-50.0, -40.0, 10.0))
+    (results / "cartpole" / "joint_sac20k_seed0.json").write_text(json.dumps(_run(0.0, 0.0, 0.0)))
+    doc = tmp_path / "b.md"
+    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
+    row = next(line for line in doc.read_text().splitlines() if line.startswith("| cartpole |"))
+    assert (
+        row.startswith("| cartpole | 2 |") and "−40.00 ± 10.00" in row and "−30.00 ± 10.00" in row
+    )
