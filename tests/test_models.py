@@ -1,3 +1,5 @@
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -130,6 +132,33 @@ def test_fitter_restores_best_snapshot(data):
     assert again == pytest.approx(result.best_valid_loss, rel=1e-6)
 
 
+@pytest.mark.parametrize("score_initial", [True, False])
+def test_fitter_keeps_a_warm_start_that_no_epoch_improves(score_initial):
+    from iwvi.trainers import EarlyStoppedFitter
+
+    lin = torch.nn.Linear(1, 1, bias=False)
+    with torch.no_grad():
+        lin.weight.fill_(3.0)  # already optimal for the validation tasks (y = 3x)
+    x = torch.randn(40, 1)
+    train = TensorDict(x=x[:30], y=-3 * x[:30], batch_size=[30])  # pulls the weight away
+    valid = TensorDict(x=x[30:], y=3 * x[30:], batch_size=[10])
+
+    def loss(td):
+        return TensorDict(loss_mse=(lin(td["x"]) - td["y"]).pow(2).mean())
+
+    config = FitConfig(lr=0.1, patience=5, tasks_per_step=None, score_initial=score_initial)
+    result = EarlyStoppedFitter(lin, loss, config, progress=False).fit(train, valid)
+    assert result.initial_valid_loss == pytest.approx(0.0, abs=1e-10)
+    assert min(result.history["valid_loss"]) > 1e-3  # every epoch made it worse
+    if score_initial:  # the warm start is kept
+        assert result.best_epoch == 0 and result.epochs == 5
+        assert result.best_valid_loss == result.initial_valid_loss
+        assert lin.weight.item() == 3.0
+    else:  # the least bad epoch is restored, worse than not fitting at all
+        assert result.best_epoch == 1 and result.best_valid_loss > 1e-3
+        assert lin.weight.item() < 3.0
+
+
 def test_model_config_validation():
     with pytest.raises(ValueError, match="z_dim=0"):
         ModelConfig(z_dim=0)
@@ -137,3 +166,36 @@ def test_model_config_validation():
         BAMDPModel(2, 1, ModelConfig(aggregation="max"))
     with pytest.raises(ValueError, match="FitConfig: patience=0"):
         FitConfig(patience=0)
+
+
+def test_angle_features_make_the_model_periodic_in_the_angle_only(data):
+    from iwvi.tasks import CartpoleSwingUp
+
+    torch.manual_seed(0)
+    model = BAMDPModel(2, 1, ModelConfig(), ViscousPendulum.angle_dims)  # on by default
+    model.fit_normalization(data)
+    turned = data.clone()
+    for key in ("observation", ("next", "observation")):
+        turned[key][..., 0] += 2 * math.pi * 7  # seven turns: s and s' move, Δs does not
+    state, action, _ = model.transitions(data)
+    z = torch.randn(*state.shape[:-1], 1)
+    for a, b in zip(model.encode(data), model.encode(turned), strict=True):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-4)
+    turned_state = turned["observation"]
+    torch.testing.assert_close(
+        model.decoder(state, action, z),
+        model.decoder(turned_state, action, z),
+        atol=1e-4,
+        rtol=1e-4,
+    )
+    faster = state.clone()
+    faster[..., 1] += 1.0  # the velocity is not an angle
+    assert not torch.allclose(
+        model.decoder(state, action, z)[0], model.decoder(faster, action, z)[0]
+    )
+    assert CartpoleSwingUp.angle_dims == (2,)
+    # off, or without the angle dims, it is the raw-angle network of SPEC §3
+    raw = BAMDPModel(2, 1, ModelConfig(angle_features=False), ViscousPendulum.angle_dims)
+    assert BAMDPModel(2, 1).decoder.hidden.in_features == 2 + 1 + 1
+    assert raw.decoder.hidden.in_features == 2 + 1 + 1
+    assert model.decoder.hidden.in_features == 3 + 1 + 1

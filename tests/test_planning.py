@@ -14,6 +14,7 @@ from iwvi.planning import (
     SACConfig,
     SACPlanner,
     make_sac_modules,
+    native_bf16,
 )
 from iwvi.tasks import CartpoleSwingUp, TaskFamilyEnv, ViscousPendulum
 
@@ -150,6 +151,17 @@ def test_planner_smoke(family, update, bf16):
     assert stats["transitions"] == 256 and planner.updates == 256 - 64
     assert len(planner.replay_buffer) == 256
     assert math.isfinite(stats["loss_actor"]) and math.isfinite(stats["loss_qvalue"])
+
+
+def test_bf16_default_follows_the_hardware(monkeypatch):
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+    for native in (True, False):
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda n=native: n)
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: False)
+        assert native_bf16("cpu") is native
+        assert SACPlanner(env, SACConfig(**TINY)).bf16 is native  # bf16=None: the hardware's
+    assert SACPlanner(env, SACConfig(**TINY, bf16=True)).bf16 is True  # an explicit choice wins
+    assert SACPlanner(env, SACConfig(**TINY, bf16=True, update="sacloss")).bf16 is False
 
 
 def test_truncation_is_stored_as_done_not_terminated(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
@@ -34,6 +35,8 @@ class ModelConfig:
     """standardise the decoder's (s, a) inputs with the training data's statistics"""
     min_log_var: float = -8.0
     """floor of every predicted log variance"""
+    angle_features: bool = True
+    """encoder and decoder see the task family's angles as (sin, cos); the state stays unwrapped"""
 
     def __post_init__(self) -> None:
         check_field(self, "z_dim", self.z_dim >= 1, "an integer >= 1")
@@ -47,6 +50,9 @@ class ModelConfig:
 class BAMDPModel(nn.Module):
     """Encoder and decoder together, with the keys of the offline-data layout.
 
+    ``angle_dims`` (a task family's :attr:`~iwvi.tasks.TaskFamily.angle_dims`) are the state
+    dims both networks see as ``(sin, cos)`` when ``config.angle_features`` is set.
+
     Example:
         >>> from iwvi.data import collect_offline_dataset
         >>> from iwvi.tasks import ViscousPendulum
@@ -57,10 +63,17 @@ class BAMDPModel(nn.Module):
         torch.Size([3, 1])
     """
 
-    def __init__(self, state_dim: int, action_dim: int, config: ModelConfig | None = None) -> None:
+    def __init__(
+        self,
+        state_dim: int,
+        action_dim: int,
+        config: ModelConfig | None = None,
+        angle_dims: Sequence[int] = (),
+    ) -> None:
         super().__init__()
         self.config = config = config or ModelConfig()
         self.state_dim, self.action_dim, self.z_dim = state_dim, action_dim, config.z_dim
+        angles = tuple(angle_dims) if config.angle_features else ()
         self.encoder = SetEncoderNet(
             state_dim,
             action_dim,
@@ -68,9 +81,10 @@ class BAMDPModel(nn.Module):
             config.encoder_hidden,
             config.aggregation,
             config.min_log_var,
+            angles,
         )
         self.decoder = GaussianDynamicsNet(
-            state_dim, action_dim, config.z_dim, config.decoder_hidden, config.min_log_var
+            state_dim, action_dim, config.z_dim, config.decoder_hidden, config.min_log_var, angles
         )
 
     @staticmethod

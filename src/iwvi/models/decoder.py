@@ -9,7 +9,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from iwvi.models.nets import Affine
+from iwvi.models.nets import Affine, AngleFeatures
 
 __all__ = ["GaussianDynamicsNet", "LatentDynamicsDecoder", "gaussian_log_prob"]
 
@@ -34,6 +34,7 @@ class GaussianDynamicsNet(nn.Module):
         z_dim: size of ``z``.
         hidden: width H (48 pendulum, 64 cartpole).
         min_log_var: floor of the predicted log variance.
+        angle_dims: state dims the first layer sees as ``(sin, cos)`` (:class:`AngleFeatures`).
 
     Example:
         >>> net = GaussianDynamicsNet(2, 1, 1)
@@ -49,23 +50,26 @@ class GaussianDynamicsNet(nn.Module):
         z_dim: int,
         hidden: int = 48,
         min_log_var: float = -8.0,
+        angle_dims: Sequence[int] = (),
     ) -> None:
         super().__init__()
         self.state_dim, self.action_dim, self.z_dim = state_dim, action_dim, z_dim
         self.min_log_var = min_log_var
         self.input_norm = Affine(state_dim + action_dim)
-        self.hidden = nn.Linear(state_dim + action_dim + z_dim, hidden)
+        self.features = AngleFeatures(state_dim + action_dim, angle_dims)
+        self.sa_dim = self.features.out_dim
+        self.hidden = nn.Linear(self.sa_dim + z_dim, hidden)
         self.out = nn.Linear(hidden, 2 * state_dim)
 
     def hidden_sa(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The ``(s, a)`` part of the first layer's pre-activation, bias included."""
-        x = self.input_norm(torch.cat((state, action), -1))
-        w = self.hidden.weight[:, : self.state_dim + self.action_dim]
+        x = self.features(self.input_norm(torch.cat((state, action), -1)), state)
+        w = self.hidden.weight[:, : self.sa_dim]
         return torch.nn.functional.linear(x, w, self.hidden.bias)
 
     def hidden_z(self, z: torch.Tensor) -> torch.Tensor:
         """The ``z`` part of the first layer's pre-activation."""
-        return z @ self.hidden.weight[:, self.state_dim + self.action_dim :].T
+        return z @ self.hidden.weight[:, self.sa_dim :].T
 
     def head(self, pre_activation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(loc, log_var)`` from the first layer's pre-activation."""

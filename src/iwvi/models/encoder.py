@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from iwvi.models.nets import Affine, mlp
+from iwvi.models.nets import Affine, AngleFeatures, mlp
 
 __all__ = ["AGGREGATIONS", "SetEncoder", "SetEncoderNet", "task_batch"]
 
@@ -26,6 +26,7 @@ class SetEncoderNet(nn.Module):
         hidden: widths of ``f_φ`` and of the head (``(32, 32, 32)``).
         aggregation: ``"sum"`` (eq. 11), ``"mean"`` or ``"sqrt"`` (sum divided by √n).
         min_log_var: floor of log σ².
+        angle_dims: state dims ``f_φ`` sees as ``(sin, cos)`` (:class:`~iwvi.models.nets.AngleFeatures`).
 
     Inputs are ``[..., N, dim]``; an optional ``mask [..., N]`` marks real transitions of a
     padded set. Outputs are ``[..., z_dim]``.
@@ -46,6 +47,7 @@ class SetEncoderNet(nn.Module):
         hidden: Sequence[int] = (32, 32, 32),
         aggregation: str = "sum",
         min_log_var: float = -8.0,
+        angle_dims: Sequence[int] = (),
     ) -> None:
         super().__init__()
         if aggregation not in AGGREGATIONS:
@@ -53,7 +55,8 @@ class SetEncoderNet(nn.Module):
         self.z_dim, self.aggregation, self.min_log_var = z_dim, aggregation, min_log_var
         in_dim = 2 * state_dim + action_dim
         self.input_norm = Affine(in_dim)
-        self.phi = mlp(in_dim, hidden, 2 * z_dim)
+        self.features = AngleFeatures(in_dim, angle_dims)
+        self.phi = mlp(self.features.out_dim, hidden, 2 * z_dim)
         self.head = mlp(2 * z_dim, hidden, 2 * z_dim)
 
     def forward(
@@ -63,7 +66,8 @@ class SetEncoderNet(nn.Module):
         delta: torch.Tensor,
         mask: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        features = self.phi(self.input_norm(torch.cat((state, action, delta), -1)))
+        x = self.features(self.input_norm(torch.cat((state, action, delta), -1)), state)
+        features = self.phi(x)
         if mask is not None:
             mask = mask.to(features.dtype).unsqueeze(-1)
             features = features * mask

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-__all__ = ["Affine", "mlp"]
+__all__ = ["Affine", "AngleFeatures", "mlp"]
 
 
 def mlp(
@@ -60,3 +60,40 @@ class Affine(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.loc) / self.scale
+
+
+class AngleFeatures(nn.Module):
+    """Replaces the angle columns of a network input by ``(sin, cos)`` of the raw angles.
+
+    The state stays unwrapped (the reward needs the turn count); only what a network sees is
+    periodic, so an angle no training task reached (a random policy spins a pendulum to
+    |θ| > 100 rad) is not an extrapolation. With no angle dims it is the identity.
+
+    Args:
+        in_dim: size of the input ``x``.
+        angle_dims: columns of ``x`` (and of the state) that are angles.
+
+    Example:
+        >>> feat = AngleFeatures(3, angle_dims=(0,))
+        >>> x = torch.tensor([[0.5, 1.0, 2.0]])  # e.g. a standardised (θ, θ̇, a)
+        >>> feat(x, state=torch.tensor([[3.1416, 1.0]])).round(decimals=3)
+        tensor([[ 1.,  2., -0., -1.]])
+        >>> feat.out_dim
+        4
+    """
+
+    def __init__(self, in_dim: int, angle_dims: Sequence[int] = ()) -> None:
+        super().__init__()
+        angles = sorted(set(angle_dims))
+        if any(not 0 <= d < in_dim for d in angles):
+            raise ValueError(f"angle_dims={tuple(angle_dims)}; expected indices in [0, {in_dim})")
+        keep = [d for d in range(in_dim) if d not in angles]
+        self.register_buffer("angles", torch.tensor(angles, dtype=torch.long), persistent=False)
+        self.register_buffer("keep", torch.tensor(keep, dtype=torch.long), persistent=False)
+        self.out_dim = in_dim + len(angles)
+
+    def forward(self, x: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        if not len(self.angles):
+            return x
+        theta = state.index_select(-1, self.angles)
+        return torch.cat((x.index_select(-1, self.keep), theta.sin(), theta.cos()), -1)

@@ -10,7 +10,7 @@ Example:
 """
 
 from iwvi.planning.config import SACConfig
-from iwvi.planning.fused import FusedSACGradients, SACBatch
+from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import SACModules, action_bounds, make_sac_modules
 from iwvi.planning.sac import SACPlanner
 
@@ -22,4 +22,5 @@ __all__ = [
     "SACPlanner",
     "action_bounds",
     "make_sac_modules",
+    "native_bf16",
 ]

@@ -50,10 +50,12 @@ class SACConfig:
     update: str = "fused"
     """``"fused"``: hand-written gradients (same losses and grads as ``SACLoss``), fused Adam;
     ``"sacloss"``: the reference TorchRL ``SACLoss`` + autograd + Adam."""
-    bf16: bool = True
+    bf16: bool | None = None
     """Fused update only (``"sacloss"`` stays float32): hidden-layer matmuls in bfloat16 with
-    float32 master weights, input layer, heads, losses and Adam (≈1.35× faster on CPUs with
-    AMX); ``False`` reproduces ``SACLoss``'s float32 gradients to rounding."""
+    float32 master weights, input layer, heads, losses and Adam. ``None`` (default): bfloat16
+    where the device multiplies it natively (:func:`~iwvi.planning.native_bf16`: AMX or
+    AVX512-BF16 CPUs, ≈1.35× faster there; a CPU without them emulates it, ≈3× slower than
+    float32), else float32. ``False`` reproduces ``SACLoss``'s float32 gradients to rounding."""
     device: str = "cpu"
     """Device of the networks and of the replay buffer."""
     seed: int = 0

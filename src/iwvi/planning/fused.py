@@ -33,9 +33,27 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import SACLoss
 
-__all__ = ["FusedSACGradients", "SACBatch"]
+__all__ = ["FusedSACGradients", "SACBatch", "native_bf16"]
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+
+
+def native_bf16(device: str | torch.device = "cpu") -> bool:
+    """Whether ``device`` multiplies bfloat16 matrices in hardware: a CUDA GPU that supports
+    bf16, or a CPU with AMX tiles or AVX512-BF16. Elsewhere bf16 matmuls are emulated and
+    slower than float32 (256×256 on an AVX512 CPU without them: 5× slower).
+
+    Example:
+        >>> isinstance(native_bf16("cpu"), bool)
+        True
+    """
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
 
 
 class SACBatch(NamedTuple):

@@ -30,7 +30,7 @@ from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
 from iwvi.planning.config import SACConfig
-from iwvi.planning.fused import FusedSACGradients, SACBatch
+from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import make_sac_modules
 
 __all__ = ["SACPlanner"]
@@ -110,8 +110,10 @@ class SACPlanner:
             ],
             fused=fused,
         )
+        self.bf16 = fused and (native_bf16(self.device) if config.bf16 is None else config.bf16)
+        """whether the update runs its hidden layers in bfloat16 (``config.bf16`` resolved)"""
         self._fused = (
-            FusedSACGradients(self.loss_module, config.gamma, config.bf16) if fused else None
+            FusedSACGradients(self.loss_module, config.gamma, self.bf16) if fused else None
         )
         self.replay_buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_capacity, device=self.device)

@@ -94,6 +94,8 @@ class TaskFamily(abc.ABC):
     Attributes:
         name: short identifier (``"pendulum"``).
         state_names / action_names / param_names: names of each dimension.
+        angle_dims: state dims that are angles (never wrapped in the state; a model may see
+            them as ``(sin, cos)``, ``ModelConfig.angle_features``).
         horizon: episode length in steps.
     """
 
@@ -101,6 +103,7 @@ class TaskFamily(abc.ABC):
     state_names: tuple[str, ...]
     action_names: tuple[str, ...]
     param_names: tuple[str, ...]
+    angle_dims: tuple[int, ...] = ()
     horizon: int = 200
 
     def __init__(

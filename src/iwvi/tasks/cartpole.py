@@ -38,6 +38,7 @@ class CartpoleSwingUp(TaskFamily):
 
     name = "cartpole"
     state_names = ("position", "velocity", "angle", "angular_velocity")
+    angle_dims = (2,)
     action_names = ("force",)
     param_names = ("pole_mass", "pole_length")
     horizon = 200

@@ -40,6 +40,7 @@ class ViscousPendulum(TaskFamily):
 
     name = "pendulum"
     state_names = ("angle", "angular_velocity")
+    angle_dims = (0,)
     action_names = ("torque",)
     param_names = ("viscosity",)
     horizon = 200

@@ -33,6 +33,9 @@ class FitConfig:
     """tasks per gradient step (the authors' code: 1); None puts all training tasks in one step"""
     min_delta: float = 0.0
     """an improvement must lower the best validation loss by more than this"""
+    score_initial: bool = True
+    """score the model as it comes in as epoch 0, so a warm start that no epoch improves on
+    is kept (off: the best of epochs 1, 2, ... is restored even when all are worse)"""
 
     def __post_init__(self) -> None:
         for name in ("lr", "patience", "max_epochs"):
@@ -44,12 +47,15 @@ class FitConfig:
 
 @dataclass
 class FitResult:
-    """What a fit did: the restored best epoch, its validation loss, the curves, the time."""
+    """What a fit did: the restored best epoch (0: the model it started from, with
+    ``FitConfig.score_initial``), its validation loss, the validation loss before the first
+    epoch, the curves, the time."""
 
     best_epoch: int
     best_valid_loss: float
     epochs: int
     seconds: float
+    initial_valid_loss: float
     history: dict[str, list[float]] = field(default_factory=dict)
 
 
@@ -58,7 +64,9 @@ class EarlyStoppedFitter:
 
     ``loss_fn(batch)`` returns a TensorDict whose ``loss_*`` entries are summed and minimised;
     its other scalar entries are logged as diagnostics. Batches are tensordicts whose first
-    dim indexes tasks; an epoch is one pass over the training tasks in a random order. The
+    dim indexes tasks; an epoch is one pass over the training tasks in a random order. With
+    ``config.score_initial`` (the default) the model as it comes in is scored as epoch 0, so a warm start
+    that no epoch improves on within ``patience`` epochs is what the fit returns. The
     validation loss is computed under ``no_grad`` with the same random numbers at every epoch
     (a fixed seed), so epochs are compared on common noise. A non-finite training or
     validation loss stops the fit with a ``FloatingPointError`` naming the fit and the epoch
@@ -121,10 +129,12 @@ class EarlyStoppedFitter:
         cfg = self.config
         num_tasks = train.batch_size[0]
         step = cfg.tasks_per_step or num_tasks
-        best = float("inf")
+        start = time.perf_counter()
+        initial = float(self._total(self.evaluate(valid, valid_seed)))
+        scored = cfg.score_initial and math.isfinite(initial)
+        best = initial if scored else float("inf")
         best_epoch, best_state = 0, _snapshot(self.module)
         history: dict[str, list[float]] = {"train_loss": [], "valid_loss": []}
-        start = time.perf_counter()
         bar = tqdm(
             range(1, cfg.max_epochs + 1),
             desc=self.name,
@@ -160,7 +170,8 @@ class EarlyStoppedFitter:
                 )
         bar.close()
         self.module.load_state_dict(best_state)
-        return FitResult(best_epoch, best, epoch, time.perf_counter() - start, history)
+        seconds = time.perf_counter() - start
+        return FitResult(best_epoch, best, epoch, seconds, initial, history)
 
     def _check_finite(
         self,

@@ -119,7 +119,8 @@ class JointTrainer:
         s_dim, a_dim, z_dim = family.state_dim, family.action_dim, config.model.z_dim
         with torch.random.fork_rng(devices=[]):  # initial weights depend on the seed alone
             torch.manual_seed(config.seed)
-            self.model = BAMDPModel(s_dim, a_dim, config.model).to(self.device)
+            self.model = BAMDPModel(s_dim, a_dim, config.model, family.angle_dims)
+            self.model = self.model.to(self.device)
             self.penalty = PenaltyModel(s_dim, a_dim, z_dim, config.penalty.hidden).to(self.device)
             self.ratio = DensityRatioModel(
                 s_dim, a_dim, z_dim, config.ratio.hidden, tuple(config.ratio.clamp)
@@ -302,6 +303,7 @@ class JointTrainer:
         planner = self._make_planner(init, seed=int(torch.randint(2**31 - 1, ())))
         stats = planner.train(progress=cfg.progress)
         name = f"it{iteration}/planning"
+        self.results["phases"].setdefault(name, {})["bf16"] = planner.bf16
         _check_divergence(name, planner.env.divergence_counts(), stats, self.results)
         policy_state = planner.policy_state()
         bad = [key for key, value in policy_state.items() if not torch.isfinite(value).all()]
@@ -471,6 +473,7 @@ class JointTrainer:
             best_epoch=result.best_epoch,
             epochs=result.epochs,
             best_valid_loss=result.best_valid_loss,
+            initial_valid_loss=result.initial_valid_loss,
             fit_seconds=round(result.seconds, 2),
         )
         self.results.setdefault("curves", {})[name] = result.history

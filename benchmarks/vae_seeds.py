@@ -1,0 +1,110 @@
+"""Why the plain VAE fit varies between seeds: per-task validation error against coverage.
+
+For each seed, collects the offline dataset exactly as ``recipes/joint_opt.py`` does, runs the
+trainer's ``it1/vae`` phase at the committed defaults, and reports the validation −ELBO, its
+best epoch, the per-task validation NLL at z = μ_m and how far each validation task's states
+lie outside the training tasks' range (the angle is never wrapped, so a random policy can spin
+a validation pendulum to angles no training task reached).
+
+    python benchmarks/vae_seeds.py --task pendulum --seeds 0,1,2,3,4 [--angle-features] [--out f.json]
+
+``--angle-features`` runs the same fits with ``model.angle_features=true`` (the networks see
+the angle as (sin, cos)).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+
+import torch
+
+from iwvi.config import RunConfig
+from iwvi.data import collect_offline_dataset
+from iwvi.tasks import make_family
+from iwvi.trainers.joint import JointTrainer
+
+
+@torch.no_grad()
+def per_task_nll(model, data, loc) -> torch.Tensor:
+    """Mean per-transition −log P̂(Δs | s, a, μ_m) of every task: ``[M]``."""
+    state, action, delta = model.transitions(data)
+    z = loc.unsqueeze(-2).expand(*state.shape[:-1], -1)
+    return -model.decoder.log_prob(state, action, z, delta).mean(-1)
+
+
+def outside_fraction(train_state: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+    """Per task of ``state [M, N, S]``: fraction of transitions with a coordinate outside the
+    range ``[min, max]`` the training states span."""
+    low = train_state.flatten(0, -2).min(0).values
+    high = train_state.flatten(0, -2).max(0).values
+    out = (state < low) | (state > high)
+    return out.any(-1).float().mean(-1)
+
+
+def diagnose(task: str, seed: int, angle_features: bool = False) -> dict:
+    family = make_family(task)
+    config = RunConfig(task=task, seed=seed, progress=False)
+    config.model.angle_features = angle_features
+    data = collect_offline_dataset(
+        family,
+        num_tasks=config.data.num_tasks,
+        num_transitions=config.data.num_transitions,
+        seed=seed,
+    )
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = JointTrainer(config, family, data, run_dir)
+        index = next(i for i, p in enumerate(trainer.phases) if p.name == "it1/vae")
+        torch.manual_seed(trainer._phase_seed(index))
+        trainer.phases[index].run()
+    fit = trainer.results["phases"]["it1/vae"]
+    model, nv = trainer.model, config.data.num_validation
+    nll = per_task_nll(model, trainer.data, trainer.task_loc)
+    state = trainer.data["observation"]
+    outside = outside_fraction(state[nv:], state[:nv])
+    valid_nll, train_nll = nll[:nv], nll[nv:]
+    worst = valid_nll.argsort(descending=True)[:3]
+    return {
+        "seed": seed,
+        "angle_features": angle_features,
+        "best_epoch": fit.get("best_epoch"),
+        "epochs": fit.get("epochs"),
+        "valid_neg_elbo": fit.get("best_valid_loss"),
+        "train_nll_median": round(float(train_nll.median()), 3),
+        "valid_nll_median": round(float(valid_nll.median()), 3),
+        "valid_nll_max": round(float(valid_nll.max()), 3),
+        "valid_tasks_outside_train_range": int((outside > 0).sum()),
+        "worst_valid_tasks": [
+            {
+                "task": int(t),
+                "nll": round(float(valid_nll[t]), 3),
+                "outside_fraction": round(float(outside[t]), 3),
+                "max_abs_state": [round(float(v), 1) for v in state[t].abs().amax(0)],
+            }
+            for t in worst
+        ],
+        "train_max_abs_state": [round(float(v), 1) for v in state[nv:].abs().flatten(0, 1).amax(0)],
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="pendulum")
+    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--angle-features", action="store_true")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = []
+    for seed in (int(s) for s in args.seeds.split(",")):
+        row = diagnose(args.task, seed, args.angle_features)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(rows, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
