@@ -6,10 +6,10 @@ best epoch, the per-task validation NLL at z = μ_m and how far each validation 
 lie outside the training tasks' range (the angle is never wrapped, so a random policy can spin
 a validation pendulum to angles no training task reached).
 
-    python benchmarks/vae_seeds.py --task pendulum --seeds 0,1,2,3,4 [--angle-features] [--out f.json]
+    python benchmarks/vae_seeds.py --task pendulum --seeds 0,1,2,3,4 [--raw-angles] [--out f.json]
 
-``--angle-features`` runs the same fits with ``model.angle_features=true`` (the networks see
-the angle as (sin, cos)).
+``--raw-angles`` runs the same fits with ``model.angle_features=false``: the networks of
+SPEC §3, which see the unwrapped angle itself instead of its (sin, cos).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def outside_fraction(train_state: torch.Tensor, state: torch.Tensor) -> torch.Te
     return out.any(-1).float().mean(-1)
 
 
-def diagnose(task: str, seed: int, angle_features: bool = False) -> dict:
+def diagnose(task: str, seed: int, angle_features: bool = True) -> dict:
     family = make_family(task)
     config = RunConfig(task=task, seed=seed, progress=False)
     config.model.angle_features = angle_features
@@ -92,13 +92,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="pendulum")
     parser.add_argument("--seeds", default="0,1,2,3,4")
-    parser.add_argument("--angle-features", action="store_true")
+    parser.add_argument("--raw-angles", action="store_true")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     rows = []
     for seed in (int(s) for s in args.seeds.split(",")):
-        row = diagnose(args.task, seed, args.angle_features)
+        row = diagnose(args.task, seed, angle_features=not args.raw_angles)
         rows.append(row)
         print(json.dumps(row), flush=True)
     if args.out:

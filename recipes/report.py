@@ -201,14 +201,18 @@ def policy_evaluation(results: Path) -> list[str]:
 
 
 def copy_figures(runs: Path, dest: Path) -> list[str]:
-    lines = ["", "## Figures (generated, seed 0)", ""]
+    """Copies each paper figure from the lowest-numbered seed that has it."""
+    lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
     for (kind, task, name), target in FIGURES.items():
-        source = runs / kind / task / "seed0" / "figures" / name
-        if source.exists():
+        sources = [(seed, p / "figures" / name) for seed, p in _seed_dirs(runs / kind / task)]
+        found = [(seed, source) for seed, source in sources if source.exists()]
+        if found:
+            seed, source = found[0]
             shutil.copyfile(source, dest / target)
-        if (dest / target).exists():  # copied now or by an earlier report
-            lines.append(f"- [{target}](figures/{target}) ({kind}, {task}: `{name}`)")
+            lines.append(f"- [{target}](figures/{target}) ({kind}, {task}, seed {seed}: `{name}`)")
+        elif (dest / target).exists():
+            lines.append(f"- [{target}](figures/{target}) ({kind}, {task}: an earlier report's)")
     return lines
 
 

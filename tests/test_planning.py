@@ -306,7 +306,7 @@ def evaluate(policy, family, tasks=16, seed=123):
 def test_sac_learns_pendulum_swing_up():
     family = ViscousPendulum()
     env = TaskFamilyEnv(family, batch_size=[4])
-    cfg = SACConfig(hidden=(64, 64), warmup_transitions=1_000, total_transitions=12_000, bf16=True)
+    cfg = SACConfig(hidden=(64, 64), warmup_transitions=1_000, total_transitions=12_000)
     planner = SACPlanner(env, cfg)
     before = evaluate(planner.policy, family)
     planner.train(progress=False)

@@ -84,3 +84,15 @@ def test_runs_recorded_earlier_count_when_their_run_dirs_are_gone(report, tmp_pa
     assert (
         row.startswith("| cartpole | 2 |") and "−40.00 ± 10.00" in row and "−30.00 ± 10.00" in row
     )
+
+
+def test_figures_come_from_the_lowest_seed_that_has_them(report, tmp_path):
+    runs, figures = tmp_path / "runs", tmp_path / "docs" / "figures"
+    for seed in (4, 2):
+        fig_dir = runs / "joint" / "pendulum" / f"seed{seed}" / "figures"
+        fig_dir.mkdir(parents=True)
+        (fig_dir / "it2_evaluation_trajectories.png").write_bytes(f"seed {seed}".encode())
+    lines = report.copy_figures(runs, figures)
+    assert (figures / "fig7_joint_trajectories.png").read_bytes() == b"seed 2"
+    assert any("fig7_joint_trajectories.png" in line and "seed 2" in line for line in lines)
+    assert not (figures / "fig6_two_stage_trajectories.png").exists()
