@@ -66,26 +66,59 @@ _RUNTIME_ONLY = ("progress", "overwrite", "logger", "run_dir")
 """Settings that may change between resumes (``run_dir``: the same place, spelled another way)."""
 
 
-def config_conflicts(saved: dict, current: dict, prefix: str = "") -> list[str]:
+FORMER_BEHAVIOUR = {
+    "model.angle_features": False,
+    **{
+        f"{fit}.score_initial": False
+        for fit in ("vae_fit", "penalty.fit", "ratio.fit", "belief.prior_fit")
+    },
+}
+"""Fields added with a default that changed what a run does, and the value that gives the
+behaviour of runs saved before they existed (commit b9dc89a). Other added fields default to
+the earlier behaviour."""
+
+
+def config_conflicts(
+    saved: dict, current: dict, prefix: str = "", former: dict | None = None
+) -> list[str]:
     """``key: saved → current`` for every setting of ``current`` that differs from ``saved``.
 
-    A key that ``saved`` lacks is a field added to the config since that run was made; new
-    fields default to the earlier behaviour, so they are not conflicts.
+    A key that ``saved`` lacks is a field added to the config since that run was made. It is a
+    conflict only if it is in ``former`` (default :data:`FORMER_BEHAVIOUR`) and its current
+    value differs from the one that reproduces the earlier behaviour.
 
     Example:
         >>> config_conflicts({"a": 1, "b": {"c": 2}}, {"a": 1, "b": {"c": 3}, "new": 0})
         ['b.c: 2 → 3']
+        >>> config_conflicts({"a": 1}, {"a": 1, "new": True}, former={"new": False})
+        ['new: (before it existed: False) → True']
     """
+    former = FORMER_BEHAVIOUR if former is None else former
     conflicts = []
     for key, old in saved.items():
         name = f"{prefix}{key}"
         if key not in current:
             conflicts.append(f"{name}: {old!r} → (removed)")
         elif isinstance(old, dict) and isinstance(current[key], dict):
-            conflicts += config_conflicts(old, current[key], f"{name}.")
+            conflicts += config_conflicts(old, current[key], f"{name}.", former)
         elif old != current[key]:
             conflicts.append(f"{name}: {old!r} → {current[key]!r}")
+    for key in current.keys() - saved.keys():
+        name = f"{prefix}{key}"
+        for field, value in former.items():
+            if field == name or field.startswith(f"{name}."):
+                now = (
+                    _lookup(current[key], field[len(name) + 1 :]) if field != name else current[key]
+                )
+                if now != value:
+                    conflicts.append(f"{field}: (before it existed: {value!r}) → {now!r}")
     return conflicts
+
+
+def _lookup(tree, dotted: str):
+    for part in dotted.split("."):
+        tree = tree[part]
+    return tree
 
 
 def prepare_run_dir(config: RunConfig, cfg: DictConfig) -> Path:

@@ -795,3 +795,22 @@ def test_a_run_made_before_a_config_field_existed_is_resumed_not_refused(tmp_pat
     other = _compose(f"run_dir={tmp_path}", "joint.alpha=0.5")
     with pytest.raises(FileExistsError, match=r"joint.alpha: 0.2 → 0.5"):
         recipe.prepare_run_dir(recipe.to_run_config(other), other)
+
+
+def test_a_run_made_before_a_behaviour_changing_default_is_refused_unless_asked_for(tmp_path):
+    from omegaconf import OmegaConf
+
+    cfg = _compose(f"run_dir={tmp_path}")
+    run_dir = recipe.prepare_run_dir(recipe.to_run_config(cfg), cfg)
+    saved = OmegaConf.load(run_dir / "run_config.yaml")
+    del saved.model["angle_features"]  # as written before commit b9dc89a
+    del saved.vae_fit["score_initial"]
+    (run_dir / "run_config.yaml").write_text(OmegaConf.to_yaml(saved))
+    with pytest.raises(
+        FileExistsError, match=r"model.angle_features: \(before it existed: False\)"
+    ):
+        recipe.prepare_run_dir(recipe.to_run_config(cfg), cfg)
+    old = _compose(
+        f"run_dir={tmp_path}", "model.angle_features=false", "vae_fit.score_initial=false"
+    )
+    assert recipe.prepare_run_dir(recipe.to_run_config(old), old) == run_dir  # resumes
