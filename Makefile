@@ -44,10 +44,14 @@ bench: $(STAMP)
 
 # Table 1: both tasks x seeds 0-4 as one Hydra multirun, two runs side by side (joblib, one
 # thread each). A finished run resumes from its checkpoint and returns at once, so a rerun
-# only does what is missing. Other launchers: docs/performance.md, "Sweeps".
+# only does what is missing. Runs recorded in results/ whose run dirs are gone can be left
+# out: make table1 TABLE1_TASKS=pendulum TABLE1_SEEDS=0,1,3. Other launchers:
+# docs/performance.md, "Sweeps".
+TABLE1_TASKS ?= pendulum,cartpole
+TABLE1_SEEDS ?= 0,1,2,3,4
 .PHONY: table1
 table1: $(STAMP)
-	$(BIN)/python recipes/joint_opt.py -m task=pendulum,cartpole seed=0,1,2,3,4 hydra/launcher=joblib hydra.launcher.n_jobs=2
+	$(BIN)/python recipes/joint_opt.py -m task=$(TABLE1_TASKS) seed=$(TABLE1_SEEDS) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
 # Policy evaluation (Sect. V-A) over 5 seeds, then the reproduction report (docs/results.md).
 .PHONY: policy-eval report

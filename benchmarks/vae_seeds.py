@@ -16,14 +16,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
+from pathlib import Path
 
 import torch
+from hydra import compose, initialize_config_dir
 
-from iwvi.config import RunConfig
 from iwvi.data import collect_offline_dataset
 from iwvi.tasks import make_family
 from iwvi.trainers.joint import JointTrainer
+
+RECIPES = Path(__file__).resolve().parents[1] / "recipes"
+sys.path.insert(0, str(RECIPES))
+from common import to_run_config  # noqa: E402  (recipes/ is not a package)
 
 
 @torch.no_grad()
@@ -44,9 +50,11 @@ def outside_fraction(train_state: torch.Tensor, state: torch.Tensor) -> torch.Te
 
 
 def diagnose(task: str, seed: int, angle_features: bool = True) -> dict:
-    family = make_family(task)
-    config = RunConfig(task=task, seed=seed, progress=False)
-    config.model.angle_features = angle_features
+    """The recipe's config (``recipes/config/joint_opt.yaml`` with ``task`` and ``seed``)."""
+    overrides = [f"task={task}", f"seed={seed}", f"model.angle_features={angle_features}"]
+    with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
+        config = to_run_config(compose("joint_opt", overrides=[*overrides, "progress=false"]))
+    family = make_family(task, variant=config.variant)
     data = collect_offline_dataset(
         family,
         num_tasks=config.data.num_tasks,
