@@ -37,11 +37,11 @@ DEFAULT_RUNS = "sum:4,sum-encnorm:80,sum-encnorm:4,sum-encnorm:1"
 
 
 @torch.no_grad()
-def one_step_nll(model: BAMDPModel, data, z: torch.Tensor) -> float:
-    """Mean per-transition −log P̂(Δs | s, a, z_m) with a given z per task."""
+def per_task_nll(model: BAMDPModel, data, z: torch.Tensor) -> torch.Tensor:
+    """Mean per-transition −log P̂(Δs | s, a, z_m) of every task, with a given z per task: ``[M]``."""
     state, action, delta = model.transitions(data)
     z = z.unsqueeze(-2).expand(*state.shape[:-1], -1)
-    return float(-model.decoder.log_prob(state, action, z, delta).mean())
+    return -model.decoder.log_prob(state, action, z, delta).mean(-1)
 
 
 def run_variant(name, cfg, train, valid, data, tasks_per_step, seed):
@@ -61,7 +61,7 @@ def run_variant(name, cfg, train, valid, data, tasks_per_step, seed):
         "epochs": result.epochs,
         "best_epoch": result.best_epoch,
         "valid_neg_elbo": round(result.best_valid_loss, 2),
-        "valid_nll_at_mu": round(one_step_nll(model, valid, valid_loc), 4),
+        "valid_nll_at_mu": round(float(per_task_nll(model, valid, valid_loc).mean()), 4),
         "spearman_mu_c": round(spearman(loc[:, 0], viscosity), 3),
         "frac_logvar_at_floor": round(float((log_var <= -7.99).float().mean()), 3),
         "mu_range": [round(float(loc.min()), 3), round(float(loc.max()), 3)],
@@ -80,7 +80,7 @@ def no_latent_nll(train, valid, seed) -> float:
         return TensorDict(loss_nll=-decoder.log_prob(s, a, z, d).mean())
 
     EarlyStoppedFitter(decoder, loss, FitConfig(), progress=False).fit(train, valid)
-    return one_step_nll(model, valid, torch.zeros(valid.batch_size[0], 1))
+    return float(per_task_nll(model, valid, torch.zeros(valid.batch_size[0], 1)).mean())
 
 
 def main(argv=None) -> dict:

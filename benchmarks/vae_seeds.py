@@ -30,14 +30,7 @@ from iwvi.trainers.joint import JointTrainer
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 sys.path.insert(0, str(RECIPES))
 from common import to_run_config  # noqa: E402  (recipes/ is not a package)
-
-
-@torch.no_grad()
-def per_task_nll(model, data, loc) -> torch.Tensor:
-    """Mean per-transition −log P̂(Δs | s, a, μ_m) of every task: ``[M]``."""
-    state, action, delta = model.transitions(data)
-    z = loc.unsqueeze(-2).expand(*state.shape[:-1], -1)
-    return -model.decoder.log_prob(state, action, z, delta).mean(-1)
+from vae_fit import per_task_nll  # noqa: E402  (run as a script: benchmarks/ is on the path)
 
 
 def outside_fraction(train_state: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
