@@ -5,7 +5,10 @@ the size of the pendulum's augmented state (s, μ_b, log σ²_b) = 2 + 1 + 1). E
 is a full gradient step as the planner takes it: replay sample, gradients, Adam on actor
 and critics, ``SoftUpdate``. Blocks of updates are interleaved across variants and the
 best block is reported (the machine is shared; the best block is the least disturbed).
-Then a short full planner loop (collect + update) is timed in transitions/s.
+Then a short full planner loop (collect + update) is timed in transitions/s, and a roofline
+line puts the fused fp32 update beside this core's own matmul rate: its FLOPs (counted by
+``torch.utils.flop_counter``), its GFLOP/s, and the GFLOP/s of dense fp32 matmuls of the
+planner's layer shape, measured in the same process.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_sac.py``.
 """
@@ -69,6 +72,42 @@ def loop_rates(num_envs: int, transitions: int = 1_024) -> dict[str, float]:
     return out
 
 
+def roofline(rounds: int = 5, block: int = 10) -> dict[str, float]:
+    """The fused fp32 update against this core's dense fp32 matmul rate, in one process.
+
+    Returns ``gflop_per_update`` (counted), ``update_gflops`` (best block),
+    ``matmul_gflops`` (best block of ``[512, 256] @ [256, 256]``, the planner's largest layer
+    product), ``fraction`` (= update / matmul) and ``floor_updates_per_s`` (the update rate
+    if every FLOP ran at the matmul rate).
+    """
+    from torch.utils.flop_counter import FlopCounterMode
+
+    planner = _planner(total_transitions=2_048, warmup_transitions=2_048, bf16=False)
+    planner.train(progress=False)
+    planner.update(3)
+    with FlopCounterMode(display=False) as counter:
+        planner.update(1)
+    flops = counter.get_total_flops()
+    a, b = torch.randn(512, 256), torch.randn(256, 256)
+    matmul_flops = 2 * a.shape[0] * a.shape[1] * b.shape[1]
+    update_rate = matmul_rate = 0.0
+    for _ in range(rounds):
+        start = time.thread_time()
+        planner.update(block)
+        update_rate = max(update_rate, block * flops / (time.thread_time() - start))
+        start = time.thread_time()
+        for _ in range(20 * block):
+            torch.mm(a, b)
+        matmul_rate = max(matmul_rate, 20 * block * matmul_flops / (time.thread_time() - start))
+    return {
+        "gflop_per_update": flops / 1e9,
+        "update_gflops": update_rate / 1e9,
+        "matmul_gflops": matmul_rate / 1e9,
+        "fraction": update_rate / matmul_rate,
+        "floor_updates_per_s": matmul_rate / flops,
+    }
+
+
 def profile_fused(bf16: bool, updates: int = 20, rows: int = 12) -> str:
     """A torch.profiler table of the fused update (self CPU time per op)."""
     from torch.profiler import ProfilerActivity, profile
@@ -94,6 +133,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     results = {"updates_per_s": update_rates(rounds=rounds)}
     for num_envs in (1, 8):
         results[f"loop_transitions_per_s_B{num_envs}"] = loop_rates(num_envs, transitions)
+    results["roofline"] = roofline(rounds=2 if args.quick else 5)
     ref = results["updates_per_s"]["sacloss (eager, reference)"]
     print("\nSAC update, 256x256, batch 256, obs 4, action 1, torch threads = 1")
     print(f"{'variant':30s} {'updates/s':>10s} {'ratio':>7s}")
@@ -105,6 +145,13 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         print(f"{'variant':30s} {'transitions/s':>14s}")
         for name, rate in results[key].items():
             print(f"{name:30s} {rate:14.1f}")
+    line = results["roofline"]
+    print(
+        f"\nroofline, fused fp32: {line['gflop_per_update']:.3f} GFLOP per update at "
+        f"{line['update_gflops']:.1f} GFLOP/s; dense fp32 matmul [512,256]x[256,256] on this "
+        f"core: {line['matmul_gflops']:.1f} GFLOP/s; fraction {line['fraction']:.2f}; floor "
+        f"{line['floor_updates_per_s']:.0f} updates/s"
+    )
     if args.profile:
         for bf16 in (False, True):
             print(f"\nprofile of the fused update, bf16={bf16}")
@@ -134,6 +181,17 @@ def table_rows(results: dict[str, dict[str, float]]) -> list[dict]:
                         "peak_rss_mb": peak_rss_mb(),
                     }
                 )
+    line = results["roofline"]
+    rows.append(
+        {
+            "figure": "SAC fused fp32 update (GFLOP/s)",
+            "ours": line["update_gflops"],
+            "baseline": line["matmul_gflops"],
+            "baseline_is": "dense fp32 matmul [512,256]x[256,256], same core",
+            "ratio": line["fraction"],
+            "peak_rss_mb": peak_rss_mb(),
+        }
+    )
     return rows
 
 
