@@ -38,14 +38,17 @@ def _planner(num_envs: int = 1, **overrides) -> SACPlanner:
     return SACPlanner(env, SACConfig(**overrides))
 
 
+def _filled_planner(transitions: int = 2_048, **overrides) -> SACPlanner:
+    """A planner whose replay buffer holds ``transitions`` random transitions, updates warm."""
+    planner = _planner(total_transitions=transitions, warmup_transitions=transitions, **overrides)
+    planner.train(progress=False)
+    planner.update(3)
+    return planner
+
+
 def update_rates(rounds: int = 8, block: int = 20) -> dict[str, float]:
     """Best-block updates/s of each variant on a replay buffer of random transitions."""
-    planners = {}
-    for name, overrides in VARIANTS.items():
-        planner = _planner(total_transitions=2_048, warmup_transitions=2_048, **overrides)
-        planner.train(progress=False)
-        planner.update(3)
-        planners[name] = planner
+    planners = {name: _filled_planner(**overrides) for name, overrides in VARIANTS.items()}
     best = dict.fromkeys(planners, 0.0)
     for _ in range(rounds):
         for name, planner in planners.items():
@@ -82,9 +85,7 @@ def roofline(rounds: int = 5, block: int = 10) -> dict[str, float]:
     """
     from torch.utils.flop_counter import FlopCounterMode
 
-    planner = _planner(total_transitions=2_048, warmup_transitions=2_048, bf16=False)
-    planner.train(progress=False)
-    planner.update(3)
+    planner = _filled_planner(bf16=False)
     with FlopCounterMode(display=False) as counter:
         planner.update(1)
     flops = counter.get_total_flops()
@@ -112,9 +113,7 @@ def profile_fused(bf16: bool, updates: int = 20, rows: int = 12) -> str:
     """A torch.profiler table of the fused update (self CPU time per op)."""
     from torch.profiler import ProfilerActivity, profile
 
-    planner = _planner(total_transitions=1_024, warmup_transitions=1_024, bf16=bf16)
-    planner.train(progress=False)
-    planner.update(3)
+    planner = _filled_planner(1_024, bf16=bf16)
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         planner.update(updates)
     return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=rows)
