@@ -201,11 +201,15 @@ def policy_evaluation(results: Path) -> list[str]:
 
 
 def copy_figures(runs: Path, dest: Path) -> list[str]:
-    """Copies each paper figure from the lowest-numbered seed that has it."""
+    """Copies each paper figure from the lowest-numbered finished seed that has it (a run
+    still going has figures of its first phases but no ``results.json``)."""
     lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
     for (kind, task, name), target in FIGURES.items():
-        sources = [(seed, p / "figures" / name) for seed, p in _seed_dirs(runs / kind / task)]
+        finished = [
+            (s, p) for s, p in _seed_dirs(runs / kind / task) if (p / "results.json").exists()
+        ]
+        sources = [(seed, p / "figures" / name) for seed, p in finished]
         found = [(seed, source) for seed, source in sources if source.exists()]
         if found:
             seed, source = found[0]

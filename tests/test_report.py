@@ -86,12 +86,19 @@ def test_runs_recorded_earlier_count_when_their_run_dirs_are_gone(report, tmp_pa
     )
 
 
-def test_figures_come_from_the_lowest_seed_that_has_them(report, tmp_path):
+def test_figures_come_from_the_lowest_finished_seed_that_has_them(report, tmp_path):
     runs, figures = tmp_path / "runs", tmp_path / "docs" / "figures"
     for seed in (4, 2):
-        fig_dir = runs / "joint" / "pendulum" / f"seed{seed}" / "figures"
-        fig_dir.mkdir(parents=True)
-        (fig_dir / "it2_evaluation_trajectories.png").write_bytes(f"seed {seed}".encode())
+        run_dir = runs / "joint" / "pendulum" / f"seed{seed}"
+        (run_dir / "figures").mkdir(parents=True)
+        (run_dir / "figures" / "it2_evaluation_trajectories.png").write_bytes(
+            f"seed {seed}".encode()
+        )
+        (run_dir / "results.json").write_text("{}")
+    running = runs / "joint" / "pendulum" / "seed0" / "figures"  # no results.json yet
+    running.mkdir(parents=True)
+    for name in ("it1_evaluation_trajectories.png", "it2_evaluation_trajectories.png"):
+        (running / name).write_bytes(b"seed 0")
     lines = report.copy_figures(runs, figures)
     assert (figures / "fig7_joint_trajectories.png").read_bytes() == b"seed 2"
     assert any("fig7_joint_trajectories.png" in line and "seed 2" in line for line in lines)
