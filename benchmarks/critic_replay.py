@@ -16,7 +16,8 @@ bonus ≤ α·log(width of the action box) per step.
 Without the snapshot file the script makes it: it reruns the run's phases up to
 ``it2/penalty`` from the run's offline data (each phase is seeded from (seed, phase index),
 so this is the run's own state; about an hour for the pendulum). ``--torch-seed`` replays
-with another seed, ``--cold`` without the warm start (``joint.warm_start_policy=false``).
+with another seed, ``--cold`` without the warm start (``joint.warm_start_policy=false``);
+``--override key=value`` (repeatable) must repeat any override the run was started with.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
         "logger.backend=none",
         "progress=false",
         f"joint.warm_start_policy={not args.cold}",
+        *args.override,
     ]
     with initialize_config_dir(config_dir=str(RECIPES / "config"), version_base="1.3"):
         config = to_run_config(compose("joint_opt", overrides=overrides))
@@ -147,6 +149,9 @@ def main() -> None:
     parser.add_argument("--torch-seed", type=int, default=None, help="default: the run's")
     parser.add_argument("--cold", action="store_true", help="no warm start")
     parser.add_argument("--out", required=True, help="JSON file (not overwritten)")
+    parser.add_argument(
+        "--override", action="append", default=[], help="Hydra override of the run's config"
+    )
     args = parser.parse_args()
     if Path(args.out).exists():
         raise FileExistsError(f"--out {args.out!r} exists; choose another file")
