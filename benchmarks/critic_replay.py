@@ -16,7 +16,8 @@ bonus ≤ α·log(width of the action box) per step.
 Without the snapshot file the script makes it: it reruns the run's phases up to
 ``it2/penalty`` from the run's offline data (each phase is seeded from (seed, phase index),
 so this is the run's own state; about an hour for the pendulum). ``--torch-seed`` replays
-with another seed, ``--cold`` without the warm start (``joint.warm_start_policy=false``);
+with another seed, ``--cold`` without the warm start (``joint.warm_start_policy=false``),
+``--fresh-critic`` with the warm actor but freshly initialised critics;
 ``--override key=value`` (repeatable) must repeat any override the run was started with.
 """
 
@@ -102,8 +103,12 @@ def value_bound(trainer: JointTrainer, planner: SACPlanner) -> float:
 def replay(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as scratch:  # the trainer's run_dir: nothing is written
         trainer = make_trainer(args, Path(scratch))
-    init = trainer.policy_state if trainer.config.joint.warm_start_policy else None
+    warm = trainer.config.joint.warm_start_policy and not args.fresh_critic
+    init = trainer.policy_state if warm else None
     planner = trainer._make_planner(init, seed=int(torch.randint(2**31 - 1, ())))  # as the run
+    if args.fresh_critic:
+        actor = {k: v for k, v in trainer.policy_state.items() if k.startswith("actor_network")}
+        planner.load_policy_state({**planner.policy_state(), **actor})
     storage, reference, rows = planner.replay_buffer.storage, None, []
     while planner.transitions < args.transitions:
         stats = planner.train(1000, progress=False)
@@ -134,6 +139,7 @@ def replay(args: argparse.Namespace) -> dict:
         "seed": args.seed,
         "torch_seed": args.torch_seed,
         "cold": args.cold,
+        "fresh_critic": args.fresh_critic,
         "value_bound": round(value_bound(trainer, planner), 2),
         "rows": rows,
     }
@@ -148,6 +154,7 @@ def main() -> None:
     parser.add_argument("--transitions", type=int, default=30_000)
     parser.add_argument("--torch-seed", type=int, default=None, help="default: the run's")
     parser.add_argument("--cold", action="store_true", help="no warm start")
+    parser.add_argument("--fresh-critic", action="store_true", help="warm actor, new critics")
     parser.add_argument("--out", required=True, help="JSON file (not overwritten)")
     parser.add_argument(
         "--override", action="append", default=[], help="Hydra override of the run's config"
