@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -44,6 +45,16 @@ sys.path.insert(0, str(RECIPES))
 from common import to_run_config  # noqa: E402  (recipes/ is not a package)
 
 PHASE = "it2/planning"
+SNAPSHOT_AFTER = "it2/penalty"  # the phase before PHASE
+
+
+class _ReachedPlanning(Exception):
+    pass
+
+
+def _stop_before_planning(trainer: JointTrainer, phase) -> None:
+    if phase.name == SNAPSHOT_AFTER:
+        raise _ReachedPlanning
 
 
 def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
@@ -62,14 +73,14 @@ def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
     trainer = JointTrainer(config, family, data, scratch)
     index = [phase.name for phase in trainer.phases].index(PHASE)
     snapshot = Path(args.snapshot)
-    if snapshot.exists():
-        trainer.load_state_dict(torch.load(snapshot, weights_only=False, map_location="cpu"))
-    else:
-        for i, phase in enumerate(trainer.phases[:index]):
-            torch.manual_seed(trainer._phase_seed(i))
-            phase.run()
-            trainer.completed = i + 1
-        torch.save(trainer.state_dict(), snapshot)
+    if not snapshot.exists():  # run the phases before it, as the run did, and keep that checkpoint
+        trainer.register_op("on_checkpoint", _stop_before_planning)
+        try:
+            trainer.train()
+        except _ReachedPlanning:
+            shutil.copyfile(trainer.checkpoint_path, snapshot)
+        trainer = JointTrainer(config, family, data, scratch)
+    trainer.load_state_dict(torch.load(snapshot, weights_only=False, map_location="cpu"))
     if trainer.completed != index:
         raise ValueError(
             f"snapshot {str(snapshot)!r} has {trainer.completed} phases done; expected {index} "
