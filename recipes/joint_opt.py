@@ -11,15 +11,46 @@ same command resumes after the last finished phase), figures/*.png and the logs.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import hydra
+import torch
 from omegaconf import DictConfig
 
-from common import run
+from common import make_run_logger, print_summary, settings, to_run_config
+from iwvi.config import RunConfig
+from iwvi.trainers import RunContext, Trainer, make_run_state, programs
+from iwvi.trainers.hooks import (
+    register_figure_hooks,
+    register_hooks_by_path,
+    register_progress_hooks,
+)
+from iwvi.trainers.phases import Phase
+from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
+
+
+def run(cfg: DictConfig, program: Callable[[RunConfig], list[Phase]] = programs.joint) -> dict:
+    """config → run directory and logger → data → components → phases → trainer.train()."""
+    torch.set_num_threads(1)
+    config = to_run_config(cfg)  # typed and checked before any work
+    run_dir = prepare_run_dir(config, settings(cfg))  # refuses another config's run
+    logger = make_run_logger(config, run_dir, cfg)
+    torch.manual_seed(config.seed)
+    family, data = make_offline_data(config, run_dir)  # collected once, then reloaded
+    state = make_run_state(config, family, data)  # BAMDP model, û, ŵ: pass your own here
+    context = RunContext(config, family, logger)  # the belief and planner builders
+    trainer = Trainer(program(config), state, context, run_dir)
+    register_progress_hooks(trainer)
+    register_figure_hooks(trainer, run_dir / "figures")
+    register_hooks_by_path(trainer, config.hooks)  # the user's own ops, by import path
+    results = trainer.train()  # resumes after the last checkpointed phase
+    print_summary(results, run_dir)
+    return results
 
 
 @hydra.main(config_path="config", config_name="joint_opt", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run(cfg)
+    run(cfg, programs.joint)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """Policy evaluation (Sect. V-A): predicting a fixed policy's behaviour, plain vs IW VI.
 
 The target policy swings the pendulum up and holds it, designed for zero viscosity. The
-joint trainer runs with that policy fixed: iteration 1 fits the plain VAE, iteration 2 runs
-the importance-weighted rounds of Algorithm 3 with the target policy's simulated occupancy.
+run is the policy-evaluation phase list with that policy fixed: iteration 1 fits the plain
+VAE, iteration 2 runs the importance-weighted rounds of Algorithm 3 with the target
+policy's simulated occupancy.
 After the plain fit and after the last weighted fit, the policy runs from (π, 0) in each of
 the 100 offline tasks, in the real MDP and in the model with z = μ_m:
 
@@ -26,14 +27,7 @@ import torch
 from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig
 
-from common import (
-    make_data,
-    make_run_logger,
-    prepare_run_dir,
-    register_figure_hooks,
-    register_progress_hooks,
-    to_run_config,
-)
+from common import make_run_logger, settings, to_run_config
 from iwvi.config import PolicyEvaluationRunConfig
 from iwvi.evaluation.controllers import pendulum_swing_up_policy
 from iwvi.evaluation.figures import (
@@ -42,40 +36,48 @@ from iwvi.evaluation.figures import (
     plot_offline_log_ratio,
 )
 from iwvi.evaluation.prediction import predict_behaviour, real_behaviour
-from iwvi.trainers.joint import JointTrainer
+from iwvi.trainers import RunContext, RunState, Trainer, make_run_state, programs
+from iwvi.trainers.hooks import (
+    register_figure_hooks,
+    register_hooks_by_path,
+    register_progress_hooks,
+)
+from iwvi.trainers.phases import Phase
+from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
 
 ConfigStore.instance().store(name="policy_evaluation_schema", node=PolicyEvaluationRunConfig)
 
 
-def register_prediction_hooks(trainer: JointTrainer, config: PolicyEvaluationRunConfig, logger):
+def register_prediction_hooks(trainer: Trainer, config: PolicyEvaluationRunConfig) -> None:
     """After the plain fit and the last weighted fit: predict, score, draw Figs. 1–5."""
     figures = Path(config.run_dir) / "figures"
     last_fit = f"it{config.joint.outer_iterations}/iw{config.joint.iw_iterations - 1}/vae"
     labels = {"it1/vae": "standard_vi", last_fit: "iw_vi"}
     numbers = {"standard_vi": (1, 4), "iw_vi": (2, 5)}
+    context = trainer.context
+    family, logger = context.family, context.logger
 
-    def predict(tr: JointTrainer, phase) -> None:
+    def predict(state: RunState, phase: Phase) -> None:
         if phase.name not in labels:
             return
         label = labels[phase.name]
-        params = tr.data["task_params"][:, 0]
+        params = state.data["task_params"][:, 0]
         prediction = predict_behaviour(
-            tr.family,
-            tr.model,
-            tr.task_loc,
+            family,
+            state.model,
+            state.task_loc,
             params,
-            tr._belief(),
-            tr.target_policy,
+            context.belief(state),
+            state.target_policy,
             config.prediction.initial_state,
             samples=config.prediction.samples,
             gamma=config.eval.gamma,
             seed=config.seed,
-            state_bound=tr.state_bound,
+            state_bound=state.state_bound,
         )
         summary = prediction.summary()
-        tr.results.setdefault("prediction", {})[label] = summary
-        if logger is not None:
-            logger.log_scalar(f"prediction/{label}/return_mae", summary["return_mae"])
+        state.results.setdefault("prediction", {})[label] = summary
+        context.log_scalar(f"prediction/{label}/return_mae", summary["return_mae"], state.completed)
         fig_behaviour, fig_mu = numbers[label]
         title = "standard VI" if label == "standard_vi" else "importance-weighted VI"
         nv = config.data.num_validation
@@ -84,14 +86,14 @@ def register_prediction_hooks(trainer: JointTrainer, config: PolicyEvaluationRun
                 prediction.real,
                 prediction.simulated,
                 figures / f"fig{fig_behaviour}_{label}_behaviour.png",
-                state_names=tr.family.state_names,
+                state_names=family.state_names,
                 title=f"{title}: real (black) vs predicted (colours); first {nv} tasks: "
                 f"validation; return MAE {summary['return_mae']:.2f}",
             ),
             "mu_vs_params": plot_encoding_vs_params(
-                tr.task_loc,
+                state.task_loc,
                 params,
-                tr.family.param_names,
+                family.param_names,
                 figures / f"fig{fig_mu}_{label}_mu_vs_viscosity.png",
                 title=f"{title}: encoder mean vs viscosity",
                 num_validation=nv,
@@ -99,23 +101,23 @@ def register_prediction_hooks(trainer: JointTrainer, config: PolicyEvaluationRun
         }
         if logger is not None:
             for name, path in paths.items():
-                logger.log_image(f"prediction/{label}/{name}", path, step=tr.completed)
+                logger.log_image(f"prediction/{label}/{name}", path, step=state.completed)
 
-    def log_ratio_figure(tr: JointTrainer, phase) -> None:
+    def log_ratio_figure(state: RunState, phase: Phase) -> None:
         """Fig. 3 from the final state (so a rerun of a finished run redraws it)."""
-        params = tr.data["task_params"][:, 0]
+        params = state.data["task_params"][:, 0]
         real, _ = real_behaviour(
-            tr.family, params, tr.target_policy, config.prediction.initial_state, seed=config.seed
+            family, params, state.target_policy, config.prediction.initial_state, seed=config.seed
         )
         path = plot_offline_log_ratio(
-            tr.data["observation"],
-            tr.ratio_weight.log(),
+            state.data["observation"],
+            state.ratio_weight.log(),
             figures / "fig3_log_w.png",
             title="log ŵ on the offline data (last IW round), target policy in black",
             overlay=real,
         )
         if logger is not None:
-            logger.log_image("prediction/iw_vi/log_w", path, step=tr.completed)
+            logger.log_image("prediction/iw_vi/log_w", path, step=state.completed)
 
     trainer.register_op("post_model_fit", predict)
     trainer.register_op("post_train", log_ratio_figure)
@@ -132,15 +134,18 @@ def run_policy_evaluation(cfg: DictConfig) -> dict:
             f"joint.outer_iterations={config.joint.outer_iterations}; expected 2 "
             "(plain VI, then the importance-weighted rounds)"
         )
-    run_dir = prepare_run_dir(config, cfg)
+    run_dir = prepare_run_dir(config, settings(cfg))
     logger = make_run_logger(config, run_dir, cfg)
     torch.manual_seed(config.seed)
-    family, data = make_data(config, run_dir)
+    family, data = make_offline_data(config, run_dir)
     target = pendulum_swing_up_policy(config.prediction.target_viscosity)
-    trainer = JointTrainer(config, family, data, run_dir, logger, target_policy=target)
+    state = make_run_state(config, family, data, target_policy=target)
+    phases = programs.policy_evaluation(config)  # Plan and Evaluate swapped for a fixed policy
+    trainer = Trainer(phases, state, RunContext(config, family, logger), run_dir)
     register_progress_hooks(trainer)
-    register_figure_hooks(trainer, run_dir, logger)
-    register_prediction_hooks(trainer, config, logger)
+    register_figure_hooks(trainer, run_dir / "figures")
+    register_prediction_hooks(trainer, config)
+    register_hooks_by_path(trainer, config.hooks)
     results = trainer.train()
     summary = {
         label: {"return_mae": entry["return_mae"], "return_rmse": entry["return_rmse"]}

@@ -1,6 +1,6 @@
 """Two-stage optimisation (Algorithm 1): plain VAE, then penalised SAC planning.
 
-It is the joint trainer run for one outer iteration:
+It is the first iteration of the joint run, composed the same way (recipes/joint_opt.py):
 
     python recipes/two_stage.py task=pendulum seed=0
 """
@@ -10,12 +10,13 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from common import run
+from iwvi.trainers import programs
+from joint_opt import run
 
 
 @hydra.main(config_path="config", config_name="two_stage", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run(cfg)
+    run(cfg, programs.two_stage)
 
 
 if __name__ == "__main__":

@@ -22,9 +22,8 @@ from iwvi.data import collect_offline_dataset
 from iwvi.models import ModelConfig
 from iwvi.planning.config import SACConfig
 from iwvi.tasks import make_family
-from iwvi.trainers import FitConfig
+from iwvi.trainers import HOOK_POINTS, FitConfig, RunContext, Trainer, make_run_state, programs
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from iwvi.trainers.joint import HOOK_POINTS, JointTrainer
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -48,12 +47,13 @@ def tiny_config(task: str = "pendulum", outer: int = 2, oracle: bool = False) ->
     )
 
 
-def make_trainer(config: RunConfig, run_dir) -> JointTrainer:
+def make_trainer(config: RunConfig, run_dir, program=programs.joint) -> Trainer:
     family = make_family(config.task)
     data = collect_offline_dataset(
         family, config.data.num_tasks, config.data.num_transitions, seed=0
     )
-    return JointTrainer(config, family, data, run_dir)
+    state = make_run_state(config, family, data)
+    return Trainer(program(config), state, RunContext(config, family), run_dir)
 
 
 @pytest.mark.parametrize("task", ["pendulum", "cartpole"])
@@ -80,10 +80,47 @@ def test_full_trainer_smoke(task, tmp_path):
 
 
 def test_two_stage_is_one_outer_iteration(tmp_path):
-    trainer = make_trainer(tiny_config(outer=1), tmp_path)
+    trainer = make_trainer(tiny_config(outer=2), tmp_path, programs.two_stage)
+    assert trainer.phase_names == [p.name for p in programs.joint(tiny_config(outer=1))]
     results = trainer.train()
-    assert [p.name for p in trainer.phases][-1] == "it1/evaluation"
+    assert trainer.phase_names[-1] == "it1/evaluation"
     assert "two_stage_return" in results and "joint_return" not in results
+
+
+def test_policy_evaluation_program_has_no_planning():
+    names = [p.name for p in programs.policy_evaluation(tiny_config(outer=2))]
+    assert names == [
+        "bounds",
+        "it1/vae",
+        "it2/iw0/ratio",
+        "it2/iw0/vae",
+        "it2/iw1/ratio",
+        "it2/iw1/vae",
+    ]
+
+
+def test_phases_can_be_composed_by_hand(tmp_path):
+    """A user's own phase list: two plain fits with a custom phase between them."""
+    from dataclasses import dataclass
+
+    from iwvi.trainers.phases import FitModel, Phase
+
+    @dataclass(frozen=True)
+    class Snapshot(Phase):
+        def run(self, state, context):
+            state.results["loc_after_first_fit"] = state.task_loc.tolist()
+            return state
+
+    config = tiny_config(outer=1)
+    family = make_family(config.task)
+    data = collect_offline_dataset(family, config.data.num_tasks, config.data.num_transitions)
+    phases = [FitModel("fit", 1), Snapshot("snapshot", 1), FitModel("refit", 1)]
+    state = make_run_state(config, family, data)
+    trainer = Trainer(phases, state, RunContext(config, family), tmp_path)
+    results = trainer.train()
+    assert len(results["loc_after_first_fit"]) == config.data.num_tasks
+    assert results["phases"]["refit"]["epochs"] >= 1
+    assert trainer.state.task_loc.tolist() != results["loc_after_first_fit"]
 
 
 class Interrupt(Exception):
@@ -122,7 +159,7 @@ def test_same_seed_is_bit_identical(tmp_path):
     ra, rb = a.train(), b.train()
     assert ra["iterations"]["1"]["eval"]["per_task"] == rb["iterations"]["1"]["eval"]["per_task"]
     for (ka, va), (kb, vb) in zip(
-        a.model.state_dict().items(), b.model.state_dict().items(), strict=True
+        a.state.model.state_dict().items(), b.state.model.state_dict().items(), strict=True
     ):
         assert ka == kb and torch.equal(va, vb)
 

@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 
 from iwvi.models.bamdp import ModelConfig
 from iwvi.planning.config import SACConfig
-from iwvi.trainers.fitting import FitConfig
-from iwvi.trainers.prior_fit import VAMP_FIT
 from iwvi.utils.checks import check_field
 from iwvi.utils.checks import require as _require
 
@@ -31,6 +29,36 @@ __all__ = [
     "RunConfig",
     "eval_kwargs",
 ]
+
+
+@dataclass
+class FitConfig:
+    """Optimisation settings of one early-stopped fit (defaults: SPEC §3, §5, §7)."""
+
+    lr: float = 5e-4
+    """Adam learning rate"""
+    patience: int = 100
+    """epochs without a validation improvement before stopping"""
+    max_epochs: int = 20_000
+    """hard cap on epochs"""
+    tasks_per_step: int | None = 4
+    """tasks per gradient step (the authors' code: 1); None puts all training tasks in one step"""
+    min_delta: float = 0.0
+    """an improvement must lower the best validation loss by more than this"""
+    score_initial: bool = True
+    """score the model as it comes in as epoch 0, so a warm start that no epoch improves on
+    is kept (off: the best of epochs 1, 2, ... is restored even when all are worse)"""
+
+    def __post_init__(self) -> None:
+        for name in ("lr", "patience", "max_epochs"):
+            check_field(self, name, getattr(self, name) > 0, "> 0")
+        if self.tasks_per_step is not None:
+            check_field(self, "tasks_per_step", self.tasks_per_step >= 1, ">= 1 or None")
+        check_field(self, "min_delta", self.min_delta >= 0, ">= 0")
+
+
+VAMP_FIT = FitConfig(lr=1e-2, patience=50, max_epochs=1000, tasks_per_step=None)
+"""Default optimisation of the VampPrior's pseudo-inputs: full-batch Adam steps, early-stopped."""
 
 
 @dataclass
@@ -243,6 +271,9 @@ class RunConfig:
     """allow starting afresh in a run_dir that holds another config's artefacts"""
     progress: bool = True
     """tqdm bars"""
+    hooks: list[str] = field(default_factory=list)
+    """extra trainer ops as ``"module:function"`` import paths, each called with the trainer
+    (given on the command line; never read back from a saved run)"""
     data: DataConfig = field(default_factory=DataConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     vae_fit: FitConfig = field(default_factory=FitConfig)

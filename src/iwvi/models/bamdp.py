@@ -93,6 +93,11 @@ class BAMDPModel(nn.Module):
         state = data["observation"]
         return state, data["action"], data["next", "observation"] - state
 
+    @property
+    def normalization_fitted(self) -> bool:
+        """Whether :meth:`fit_normalization` has set the input statistics."""
+        return bool(self.encoder.input_norm.fitted) or bool(self.decoder.input_norm.fitted)
+
     @torch.no_grad()
     def fit_normalization(self, data: TensorDictBase) -> None:
         """Standardises the networks' inputs with ``data``'s statistics (when configured)."""

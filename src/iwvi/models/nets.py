@@ -34,17 +34,22 @@ def mlp(
 class Affine(nn.Module):
     """Fixed elementwise ``(x - loc) / scale`` (buffers, saved with the model; identity by default).
 
+    ``fitted`` (a saved boolean buffer) says whether :meth:`fit` has set the statistics.
+
     Example:
         >>> norm = Affine(2)
         >>> norm.fit(torch.tensor([[0.0, 10.0], [2.0, 30.0]]))
         >>> norm(torch.tensor([[1.0, 20.0]]))
         tensor([[0., 0.]])
+        >>> bool(norm.fitted)
+        True
     """
 
     def __init__(self, dim: int) -> None:
         super().__init__()
         self.register_buffer("loc", torch.zeros(dim))
         self.register_buffer("scale", torch.ones(dim))
+        self.register_buffer("fitted", torch.tensor(False))
 
     @torch.no_grad()
     def fit(self, x: torch.Tensor, min_scale: float = 1e-3) -> None:
@@ -57,6 +62,7 @@ class Affine(nn.Module):
         std = flat.std(0)
         self.loc.copy_(flat.mean(0))
         self.scale.copy_(torch.where(std > min_scale, std, torch.ones_like(std)))
+        self.fitted.fill_(True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.loc) / self.scale

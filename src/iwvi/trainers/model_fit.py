@@ -40,9 +40,8 @@ def fit_vae(
         >>> res.epochs <= 5
         True
     """
-    if not getattr(model, "_normalization_fitted", False):
+    if not model.normalization_fitted:
         model.fit_normalization(train)
-        model._normalization_fitted = True
     loss = ELBOLoss(model, kl_weight=kl_weight, weight_key=weight_key)
     fitter = EarlyStoppedFitter(model, loss, config, name=name, logger=logger, progress=progress)
     return fitter.fit(train, valid)

@@ -5,14 +5,14 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict, TensorDictBase
 
+from iwvi.config import VAMP_FIT, BeliefConfig, FitConfig
+from iwvi.models.bamdp import BAMDPModel, aggregate_posterior_gaussian
 from iwvi.models.encoder import SetEncoderNet
 from iwvi.models.prior import GaussianMixture, VampPrior
-from iwvi.trainers.fitting import EarlyStoppedFitter, FitConfig, FitResult
+from iwvi.trainers.fitting import EarlyStoppedFitter, FitResult
+from iwvi.trainers.state import BeliefPrior
 
-__all__ = ["VAMP_FIT", "VampPriorLoss", "fit_vamp_prior"]
-
-VAMP_FIT = FitConfig(lr=1e-2, patience=50, max_epochs=1000, tasks_per_step=None)
-"""Default optimisation of the pseudo-inputs: full-batch Adam steps, early-stopped."""
+__all__ = ["VAMP_FIT", "VampPriorLoss", "fit_belief_prior", "fit_vamp_prior"]
 
 
 class VampPriorLoss:
@@ -104,3 +104,41 @@ def fit_vamp_prior(
         for param, flag in zip(encoder.parameters(), trainable, strict=True):
             param.requires_grad_(flag)
     return prior.mixture(), result
+
+
+def fit_belief_prior(
+    model: BAMDPModel,
+    data: TensorDictBase,
+    task_loc: torch.Tensor,
+    task_log_var: torch.Tensor,
+    config: BeliefConfig,
+    num_validation: int,
+    seed: int = 0,
+) -> tuple[BeliefPrior, FitResult | None]:
+    """β⁰ of the current encodings ``(task_loc, task_log_var)``.
+
+    With ``config.prior == "gaussian"``: the single-Gaussian (moment-matched) fit of the
+    aggregate posterior, and no fit record. With ``"vamp"``: the VampPrior of
+    :func:`fit_vamp_prior` with its moment-matched Gaussian, and its fit record.
+
+    Example:
+        >>> from iwvi.config import BeliefConfig
+        >>> loc, log_var = torch.tensor([[0.0], [2.0]]), torch.zeros(2, 1)
+        >>> prior, record = fit_belief_prior(None, None, loc, log_var, BeliefConfig(), 1)
+        >>> prior.loc, record
+        (tensor([1.]), None)
+    """
+    if config.prior == "gaussian":
+        return BeliefPrior(*aggregate_posterior_gaussian(task_loc, task_log_var)), None
+    mixture, result = fit_vamp_prior(
+        model.encoder,
+        data,
+        task_loc,
+        task_log_var,
+        num_components=config.pseudo_inputs,
+        set_size=config.pseudo_input_size,
+        num_validation=num_validation,
+        config=config.prior_fit,
+        seed=seed,
+    )
+    return BeliefPrior(*mixture.moments(), mixture), result

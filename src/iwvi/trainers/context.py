@@ -1,0 +1,197 @@
+"""The run context: config, task family, logger and the builders of the pluggable pieces.
+
+:func:`make_run_state` builds the models a run starts from; :class:`RunContext` holds what
+the phases need besides the state: the config, the family, the logger, and two builders a
+user may replace, ``belief(state)`` (the online belief updater) and
+``planner(state, init_state, seed)`` (the SAC planner in the simulation BAMDP).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from iwvi.config import RunConfig
+from iwvi.data.validate import validate_dataset
+from iwvi.envs.simulation import SimulationBAMDPEnv, offline_state_bound
+from iwvi.models.bamdp import BAMDPModel
+from iwvi.models.belief import BeliefUpdater
+from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
+from iwvi.planning import SACPlanner
+from iwvi.tasks.base import TaskFamily
+from iwvi.trainers.builders import make_belief
+from iwvi.trainers.prior_fit import fit_belief_prior
+from iwvi.trainers.state import RunState
+from iwvi.utils.logging import SafeLogger
+
+__all__ = [
+    "POLICY_OBS_KEYS",
+    "RunContext",
+    "make_model",
+    "make_penalty",
+    "make_ratio",
+    "make_run_state",
+]
+
+POLICY_OBS_KEYS = ("observation", ("belief", "loc"), ("belief", "log_var"))
+"""What the planned policy sees: the augmented state (s, μ_b, log σ²_b)."""
+
+
+def make_model(config: RunConfig, family: TaskFamily) -> BAMDPModel:
+    """The BAMDP model of ``config.model`` for ``family``'s spaces."""
+    return BAMDPModel(family.state_dim, family.action_dim, config.model, family.angle_dims)
+
+
+def make_penalty(config: RunConfig, family: TaskFamily) -> PenaltyModel:
+    """û of ``config.penalty``."""
+    return PenaltyModel(
+        family.state_dim, family.action_dim, config.model.z_dim, config.penalty.hidden
+    )
+
+
+def make_ratio(config: RunConfig, family: TaskFamily) -> DensityRatioModel:
+    """ŵ of ``config.ratio``."""
+    return DensityRatioModel(
+        family.state_dim,
+        family.action_dim,
+        config.model.z_dim,
+        config.ratio.hidden,
+        tuple(config.ratio.clamp),
+    )
+
+
+def make_run_state(
+    config: RunConfig,
+    family: TaskFamily,
+    data: TensorDictBase,
+    model: BAMDPModel | None = None,
+    penalty: PenaltyModel | None = None,
+    ratio: DensityRatioModel | None = None,
+    target_policy: TensorDictModuleBase | None = None,
+) -> RunState:
+    """A fresh :class:`RunState`: ``data`` validated, the models built from ``config``
+    (initial weights from ``config.seed`` alone) unless passed in.
+
+    Example:
+        >>> from iwvi.data import collect_offline_dataset
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=25, num_transitions=10)
+        >>> state = make_run_state(RunConfig(), ViscousPendulum(), data)
+        >>> state.valid_data.batch_size
+        torch.Size([20, 10])
+    """
+    device = torch.device(config.device)
+    data = validate_dataset(data, family).to(device)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        model = model if model is not None else make_model(config, family)
+        penalty = penalty if penalty is not None else make_penalty(config, family)
+        ratio = ratio if ratio is not None else make_ratio(config, family)
+    return RunState(
+        data=data,
+        num_validation=config.data.num_validation,
+        model=model.to(device),
+        penalty=penalty.to(device),
+        ratio=ratio.to(device),
+        state_bound=offline_state_bound(data, config.penalty.state_bound_factor),
+        target_policy=target_policy,
+    )
+
+
+@dataclass
+class RunContext:
+    """What phases need besides the :class:`RunState`.
+
+    Args:
+        config: the run's typed config.
+        family: the task family of the data.
+        logger: a torchrl logger (wrapped in :class:`~iwvi.utils.SafeLogger`) or ``None``.
+        belief: ``belief(state) -> BeliefUpdater``; default :meth:`default_belief`.
+        planner: ``planner(state, init_state, seed) -> SACPlanner``; default
+            :meth:`default_planner`.
+    """
+
+    config: RunConfig
+    family: TaskFamily
+    logger: SafeLogger | None = None
+    belief: Callable[[RunState], BeliefUpdater] | None = None
+    planner: Callable[[RunState, dict | None, int], SACPlanner] | None = None
+
+    def __post_init__(self) -> None:
+        if self.logger is not None and not isinstance(self.logger, SafeLogger):
+            self.logger = SafeLogger(self.logger)  # a failing logger must not stop training
+        self.belief = self.belief or self.default_belief
+        self.planner = self.planner or self.default_planner
+
+    @property
+    def device(self) -> torch.device:
+        return torch.device(self.config.device)
+
+    def log_scalar(self, name: str, value: float, step: int) -> None:
+        """Logs one scalar when a logger is attached."""
+        if self.logger is not None:
+            self.logger.log_scalar(name, float(value), step=step)
+
+    def default_belief(self, state: RunState):
+        """The belief of ``config.belief`` over the current decoder and β⁰ (fitted to the
+        current encodings when no phase has fitted it yet)."""
+        prior = state.prior
+        if prior is None:  # before the first penalty phase (policy evaluation has none)
+            prior, _ = fit_belief_prior(
+                state.model,
+                state.data,
+                state.task_loc,
+                state.task_log_var,
+                self.config.belief,
+                state.num_validation,
+                self.config.seed,
+            )
+        return make_belief(
+            self.config.belief,
+            state.model.decoder,
+            prior.loc,
+            prior.log_var,
+            self.family.horizon,
+            prior.mixture,
+        )
+
+    def simulation_env(self, state: RunState, num_envs: int, penalised: bool = True):
+        """The simulation BAMDP of the current model, belief and (optionally) penalty."""
+        return SimulationBAMDPEnv(
+            self.family,
+            state.model,
+            state.task_loc,
+            state.task_log_var,
+            self.belief(state),
+            batch_size=[num_envs],
+            state_bound=state.state_bound,
+            penalty=state.penalty if penalised else None,
+            penalty_coef=state.kappa if penalised else 0.0,
+            divergence_reward=self.config.penalty.divergence_reward,
+            device=self.device,
+        )
+
+    def default_planner(self, state: RunState, init_state: dict | None, seed: int) -> SACPlanner:
+        """SAC of ``config.sac`` in the penalised simulation BAMDP, warm-started from
+        ``init_state`` when given."""
+        sac = dataclasses.replace(self.config.sac, seed=seed, device=str(self.device))
+        env = self.simulation_env(state, sac.num_envs or 1)
+        planner = SACPlanner(env, sac, obs_keys=POLICY_OBS_KEYS, logger=self.logger)
+        if init_state is not None:
+            planner.load_policy_state(init_state)
+        return planner
+
+    def policy(self, state: RunState) -> TensorDictModuleBase:
+        """The target policy (policy evaluation), else the planned policy of
+        ``state.policy_state`` (built without touching the global RNG stream)."""
+        if state.target_policy is not None:
+            return state.target_policy
+        if state.policy_state is None:
+            raise RuntimeError("no policy has been planned yet")
+        with torch.random.fork_rng(devices=[]):
+            return self.planner(state, state.policy_state, 0).policy

@@ -1,0 +1,134 @@
+"""Ready-made trainer ops: figures, progress lines, and ops named by import path.
+
+Example:
+    >>> import tempfile
+    >>> from iwvi.config import BoundsConfig, EvalConfig, RunConfig
+    >>> from iwvi.data import collect_offline_dataset
+    >>> from iwvi.tasks import ViscousPendulum
+    >>> from iwvi.trainers import RunContext, Trainer, make_run_state
+    >>> from iwvi.trainers.phases import Bounds
+    >>> cfg = RunConfig(eval=EvalConfig(num_tasks=2), bounds=BoundsConfig(random=True),
+    ...                 progress=False)
+    >>> family = ViscousPendulum()
+    >>> data = collect_offline_dataset(family, num_tasks=25, num_transitions=10)
+    >>> trainer = Trainer([Bounds("bounds", 0)], make_run_state(cfg, family, data),
+    ...                   RunContext(cfg, family), tempfile.mkdtemp())
+    >>> register_hooks_by_path(trainer, ["iwvi.trainers.hooks:register_progress_hooks"])
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from iwvi.evaluation import spearman
+from iwvi.evaluation.figures import (
+    plot_encoding_vs_params,
+    plot_fit_curves,
+    plot_offline_log_ratio,
+    plot_trajectories,
+)
+from iwvi.trainers.phases import Phase
+from iwvi.trainers.state import RunState
+from iwvi.trainers.trainer import Trainer
+
+__all__ = ["register_figure_hooks", "register_hooks_by_path", "register_progress_hooks"]
+
+
+def register_figure_hooks(trainer: Trainer, figures: Path) -> None:
+    """PNG figures (logged to the run) after each model fit, ratio fit and evaluation, and the
+    learning curves at the end; the encoder's Spearman correlations with the true task
+    parameters go to ``results["encoder_spearman"]`` and the logger."""
+    context = trainer.context
+    family, logger = context.family, context.logger
+
+    def log_image(name: str, path: Path, state: RunState) -> None:
+        if logger is not None:
+            logger.log_image(name, path, step=state.completed)
+
+    def encoding(state: RunState, phase: Phase) -> None:
+        params = state.data["task_params"][:, 0]  # ground truth, for analysis only
+        correlations = {
+            f"z{i}_vs_{name}": spearman(state.task_loc[:, i], params[:, j])
+            for i in range(state.task_loc.shape[-1])
+            for j, name in enumerate(family.param_names)
+        }
+        state.results.setdefault("encoder_spearman", {})[phase.name] = correlations
+        for name, value in correlations.items():
+            context.log_scalar(f"{phase.name}/spearman_{name}", value, state.completed)
+        path = plot_encoding_vs_params(
+            state.task_loc,
+            params,
+            family.param_names,
+            figures / f"{_tag(phase)}_mu_vs_params.png",
+            title=f"{phase.name}: encoder mean vs true parameters",
+            num_validation=state.num_validation,
+        )
+        log_image("figures/mu_vs_params", path, state)
+
+    def log_ratio(state: RunState, phase: Phase) -> None:
+        path = plot_offline_log_ratio(
+            state.data["observation"],
+            state.ratio_weight.log(),
+            figures / f"{_tag(phase)}_log_w.png",
+            title=f"{phase.name}: log ŵ on the offline data",
+        )
+        log_image("figures/log_w", path, state)
+
+    def trajectories(state: RunState, phase: Phase) -> None:
+        evaluation = state.last_evaluation
+        path = plot_trajectories(
+            evaluation.rollout["observation"],
+            family.state_names,
+            figures / f"{_tag(phase)}_trajectories.png",
+            title=f"{phase.name}: real trajectories (return {evaluation.mean:.2f})",
+        )
+        log_image("figures/trajectories", path, state)
+
+    def curves(state: RunState, phase: Phase) -> None:
+        path = plot_fit_curves(state.results.get("curves", {}), figures / "learning_curves.png")
+        log_image("figures/learning_curves", path, state)
+
+    trainer.register_op("post_model_fit", encoding)
+    trainer.register_op("post_ratio_fit", log_ratio)
+    trainer.register_op("post_evaluation", trajectories)
+    trainer.register_op("post_train", curves)
+
+
+def register_progress_hooks(trainer: Trainer) -> None:
+    """One line per finished phase on stderr (with the return after an evaluation)."""
+    total = len(trainer.phases)
+
+    def report(state: RunState, phase: Phase) -> None:
+        seconds = state.results["phases"].get(phase.name, {}).get("seconds", float("nan"))
+        extra = ""
+        if phase.hook == "post_evaluation":
+            evaluation = state.last_evaluation
+            extra = f"  return {evaluation.mean:.2f} ± {evaluation.stderr:.2f}"
+        print(
+            f"[{state.completed}/{total}] {phase.name} done in {seconds:.1f}s{extra}",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    trainer.register_op("on_checkpoint", report)
+
+
+def register_hooks_by_path(trainer: Trainer, specs: Sequence[str]) -> None:
+    """Calls ``function(trainer)`` for each ``"module:function"`` of ``specs`` (the config's
+    ``hooks`` list), so a user's own ops attach without a code change to the recipe."""
+    for spec in specs:
+        module_name, sep, attr = spec.partition(":")
+        if not sep or not module_name or not attr:
+            raise ValueError(f"hooks: {spec!r}; expected 'module:function'")
+        try:
+            register = getattr(importlib.import_module(module_name), attr)
+        except (ImportError, AttributeError) as err:
+            raise ValueError(f"hooks: {spec!r} does not resolve ({err})") from None
+        register(trainer)
+
+
+def _tag(phase: Phase) -> str:
+    return phase.name.replace("/", "_")

@@ -1,0 +1,106 @@
+"""The phase protocol and the small steps that several phases share."""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+
+from iwvi.objectives.penalty import kappa, min_nll, model_nll
+from iwvi.trainers.context import RunContext
+from iwvi.trainers.fitting import FitResult
+from iwvi.trainers.state import RunState
+
+__all__ = [
+    "Phase",
+    "encode_tasks",
+    "ratio_inputs",
+    "ratio_on_offline",
+    "record_fit",
+    "update_kappa",
+]
+
+
+@dataclass(frozen=True)
+class Phase(abc.ABC):
+    """One checkpointed step of a run: ``state = phase.run(state, context)``.
+
+    A phase reads and writes only :class:`~iwvi.trainers.RunState` fields (each subclass's
+    docstring lists them) and records into ``state.results``. After it, the trainer fires the
+    phase's :attr:`hook` point, then checkpoints.
+
+    Example:
+        >>> from dataclasses import dataclass
+        >>> @dataclass(frozen=True)
+        ... class CountTasks(Phase):
+        ...     hook: ClassVar[str] = "post_phase"
+        ...     def run(self, state, context):
+        ...         state.results["num_tasks"] = state.data.batch_size[0]
+        ...         return state
+        >>> CountTasks("count", iteration=1).name
+        'count'
+    """
+
+    name: str
+    """unique name, also the prefix of its logged scalars (e.g. ``it2/iw3/ratio``)"""
+    iteration: int
+    """outer iteration (1-based); 0 for the bounds"""
+    hook: ClassVar[str] = "post_phase"
+    """the hook point fired after this kind of phase (besides ``post_phase``)"""
+
+    @abc.abstractmethod
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        """Does the phase's work on ``state`` and returns it."""
+
+
+def record_fit(state: RunState, name: str, result: FitResult) -> None:
+    """Writes an early-stopped fit's summary and learning curve into ``state.results``."""
+    state.phase_record(name).update(
+        best_epoch=result.best_epoch,
+        epochs=result.epochs,
+        best_valid_loss=result.best_valid_loss,
+        initial_valid_loss=result.initial_valid_loss,
+        fit_seconds=round(result.seconds, 2),
+    )
+    state.results.setdefault("curves", {})[name] = result.history
+
+
+@torch.no_grad()
+def encode_tasks(state: RunState) -> None:
+    """Writes ``task_loc``, ``task_log_var`` (q(z|D_m) of every task) and ``h_min``."""
+    state.task_loc, state.task_log_var = state.model.encode(state.data)
+    state.h_min = float(min_nll(state.model, state.data, state.task_loc))
+
+
+def update_kappa(state: RunState, context: RunContext, name: str) -> None:
+    """Writes κ̃ from the (importance-weighted, α = 1) per-transition model loss and h̃_min."""
+    loss = model_nll(
+        state.model, state.data, state.task_loc, state.task_log_var, weight=state.ratio_weight
+    )
+    config = context.config
+    state.kappa = kappa(loss, state.h_min, config.penalty.c, config.sac.gamma)
+    context.log_scalar(name, state.kappa, state.completed)
+    context.log_scalar(f"{name}_model_loss", float(loss), state.completed)
+    context.log_scalar(f"{name}_h_min", state.h_min, state.completed)
+
+
+def ratio_inputs(state: RunState, data: TensorDictBase) -> TensorDict:
+    """ŵ's inputs on ``[M, N]`` transitions of the run's tasks: ``z = μ_m``."""
+    loc = state.task_loc.unsqueeze(1).expand(*data.batch_size, -1)
+    return TensorDict(
+        observation=data["observation"],
+        action=data["action"],
+        z=loc,
+        task_loc=loc,
+        batch_size=data.batch_size,
+    )
+
+
+@torch.no_grad()
+def ratio_on_offline(state: RunState) -> torch.Tensor:
+    """ŵ(s, a, z = μ_m, μ_m) on every offline transition ``[M, N]``."""
+    out = state.ratio(ratio_inputs(state, state.data))
+    return out[state.ratio.out_keys[0]].squeeze(-1)

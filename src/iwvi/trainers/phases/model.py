@@ -1,0 +1,126 @@
+"""Model-side phases: the (importance-weighted) VAE fit and the density-ratio fit."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+from tensordict import TensorDict
+
+from iwvi.data.simulated import collect_simulated_occupancy
+from iwvi.objectives.ratio import DensityRatioLoss
+from iwvi.trainers.context import RunContext
+from iwvi.trainers.fitting import EarlyStoppedFitter
+from iwvi.trainers.model_fit import fit_vae
+from iwvi.trainers.phases.base import (
+    Phase,
+    encode_tasks,
+    ratio_inputs,
+    ratio_on_offline,
+    record_fit,
+    update_kappa,
+)
+from iwvi.trainers.state import RunState
+
+__all__ = ["FitModel", "FitRatio"]
+
+
+@dataclass(frozen=True)
+class FitModel(Phase):
+    """Fits the BAMDP model by the ELBO (eq. 3), or by eq. (14) with ``weighted=True``.
+
+    Reads ``data`` (and ``ratio``, ``task_loc`` when weighted: ŵ^α on the offline
+    transitions, frozen); writes ``model``, ``task_loc``, ``task_log_var``, ``h_min``.
+    The weighted fit warm-starts from the current model.
+
+    Example:
+        >>> FitModel("it2/iw0/vae", iteration=2, weighted=True).hook
+        'post_model_fit'
+    """
+
+    weighted: bool = False
+    """fit with the importance weights of the last ratio fit (eq. 14)"""
+    hook: ClassVar[str] = "post_model_fit"
+
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        config = context.config
+        train, valid = state.train_data, state.valid_data
+        if self.weighted:
+            weight = ratio_on_offline(state).pow(config.joint.alpha)
+            nv = state.num_validation
+            train = train.clone(False).set("weight", weight[nv:])
+            valid = valid.clone(False).set("weight", weight[:nv])
+        result = fit_vae(
+            state.model,
+            train,
+            valid,
+            config.vae_fit,
+            config.joint.kl_weight,
+            logger=context.logger,
+            progress=config.progress,
+            name=self.name,
+        )
+        record_fit(state, self.name, result)
+        encode_tasks(state)
+        return state
+
+
+@dataclass(frozen=True)
+class FitRatio(Phase):
+    """One density-ratio round of Algorithm 3: κ̃, simulated occupancy, ŵ.
+
+    Reads ``model``, ``task_loc``, ``task_log_var``, ``ratio_weight`` (for κ̃), the policy
+    (planned, or the target policy); writes ``kappa``, ``ratio``, ``ratio_weight``,
+    ``last_simulated``. The occupancy data are rollouts of the current stochastic policy
+    with ``z = μ_m`` and no penalty (SPEC §7); κ̃ is logged as ``<round>/kappa``.
+
+    Example:
+        >>> FitRatio("it2/iw0/ratio", iteration=2).round_name
+        'it2/iw0'
+    """
+
+    hook: ClassVar[str] = "post_ratio_fit"
+
+    @property
+    def round_name(self) -> str:
+        """The name of the round (the phase name without ``/ratio``)."""
+        return self.name.removesuffix("/ratio")
+
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        config = context.config
+        update_kappa(state, context, f"{self.round_name}/kappa")
+        simulated = collect_simulated_occupancy(
+            context.family,
+            state.model,
+            state.task_loc,
+            state.task_log_var,
+            context.belief(state),
+            context.policy(state),
+            num_transitions=config.data.num_transitions,
+            gamma=config.sac.gamma,
+            oversample=config.ratio.oversample,
+            state_bound=state.state_bound,
+            seed=int(torch.randint(2**31 - 1, ())),
+        )
+        pairs = TensorDict(
+            offline=ratio_inputs(state, state.data),
+            simulated=simulated.select("observation", "action", "z", "task_loc"),
+            batch_size=state.data.batch_size[:1],
+        )
+        norm = state.ratio.net.input_norm
+        if not norm.fitted:
+            norm.fit(torch.cat([pairs["offline", key] for key in state.ratio.in_keys], -1))
+        nv = state.num_validation
+        fitter = EarlyStoppedFitter(
+            state.ratio,
+            DensityRatioLoss(state.ratio),
+            config.ratio.fit,
+            name=self.name,
+            logger=context.logger,
+            progress=config.progress,
+        )
+        record_fit(state, self.name, fitter.fit(pairs[nv:], pairs[:nv]))
+        state.ratio_weight = ratio_on_offline(state)
+        state.last_simulated = simulated
+        return state

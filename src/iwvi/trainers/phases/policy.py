@@ -1,0 +1,192 @@
+"""Policy-side phases: penalty and prior, planning, real-BAMDP evaluation, reference bounds."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import torch
+
+from iwvi.config import eval_kwargs
+from iwvi.evaluation.bounds import evaluate_bounds
+from iwvi.evaluation.real import evaluate_in_real_bamdp
+from iwvi.objectives.penalty import PenaltyLoss
+from iwvi.trainers.context import RunContext
+from iwvi.trainers.fitting import EarlyStoppedFitter
+from iwvi.trainers.phases.base import Phase, record_fit, update_kappa
+from iwvi.trainers.prior_fit import fit_belief_prior
+from iwvi.trainers.state import RunState
+
+__all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan"]
+
+
+@dataclass(frozen=True)
+class FitPenaltyAndPrior(Phase):
+    """β⁰ of the current encodings, then û, h̃_min-based κ̃ (SPEC §4–5).
+
+    Reads ``model`` (frozen), ``task_loc``, ``task_log_var``, ``h_min``, ``ratio_weight``;
+    writes ``prior``, ``penalty``, ``kappa``. A VampPrior's fit is recorded as
+    ``it<k>/prior``.
+
+    Example:
+        >>> FitPenaltyAndPrior("it1/penalty", iteration=1).hook
+        'post_penalty_fit'
+    """
+
+    hook: ClassVar[str] = "post_penalty_fit"
+
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        config = context.config
+        prior, prior_fit = fit_belief_prior(
+            state.model,
+            state.data,
+            state.task_loc,
+            state.task_log_var,
+            config.belief,
+            state.num_validation,
+            config.seed,
+        )
+        if prior_fit is not None:
+            record_fit(state, f"it{self.iteration}/prior", prior_fit)
+        state.prior = prior
+        data = state.data.clone(False)
+        data["task_loc"] = state.task_loc.unsqueeze(1).expand(*data.batch_size, -1)
+        data["task_log_var"] = state.task_log_var.unsqueeze(1).expand(*data.batch_size, -1)
+        norm = state.penalty.net.input_norm
+        if not norm.fitted:
+            inputs = data.select("observation", "action", "task_loc", "task_log_var")
+            inputs["z"] = data["task_loc"]
+            norm.fit(torch.cat([inputs[key] for key in state.penalty.in_keys], -1))
+        state.model.requires_grad_(False)
+        try:
+            fitter = EarlyStoppedFitter(
+                state.penalty,
+                PenaltyLoss(state.penalty, state.model),
+                config.penalty.fit,
+                name=self.name,
+                logger=context.logger,
+                progress=config.progress,
+            )
+            nv = state.num_validation
+            result = fitter.fit(data[nv:], data[:nv])
+        finally:
+            state.model.requires_grad_(True)
+        record_fit(state, self.name, result)
+        update_kappa(state, context, f"it{self.iteration}/kappa")
+        state.iteration(self.iteration)["kappa"] = state.kappa
+        return state
+
+
+@dataclass(frozen=True)
+class Plan(Phase):
+    """SAC in the penalised simulation BAMDP (SPEC §6), warm-started when configured.
+
+    Reads everything the planner's env needs (``model``, encodings, ``prior``, ``penalty``,
+    ``kappa``) and ``policy_state`` (warm start); writes ``policy_state``.
+
+    Example:
+        >>> Plan("it1/planning", iteration=1).hook
+        'post_planning'
+    """
+
+    hook: ClassVar[str] = "post_planning"
+
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        config = context.config
+        init = state.policy_state if config.joint.warm_start_policy else None
+        planner = context.planner(state, init, int(torch.randint(2**31 - 1, ())))
+        stats = planner.train(progress=config.progress)
+        state.phase_record(self.name)["bf16"] = planner.bf16
+        record_divergence(self.name, planner.env.divergence_counts(), stats, state.results)
+        policy_state = planner.policy_state()
+        bad = [key for key, value in policy_state.items() if not torch.isfinite(value).all()]
+        if bad:
+            raise FloatingPointError(
+                f"{self.name}: SAC diverged; non-finite parameters {bad[:3]} after "
+                f"{int(stats['transitions'])} transitions (losses: actor {stats['loss_actor']}, "
+                f"critic {stats['loss_qvalue']})"
+            )
+        state.policy_state = policy_state
+        state.iteration(self.iteration)["planning"] = {k: float(v) for k, v in stats.items()}
+        return state
+
+
+@dataclass(frozen=True)
+class Evaluate(Phase):
+    """The policy in 100 fresh real tasks (SPEC §8), the belief updated online.
+
+    Reads the policy and the belief; writes ``last_evaluation`` and
+    ``results["iterations"][k]["eval"]``.
+
+    Example:
+        >>> Evaluate("it1/evaluation", iteration=1).hook
+        'post_evaluation'
+    """
+
+    hook: ClassVar[str] = "post_evaluation"
+
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        policy, belief = context.policy(state), context.belief(state)
+        kwargs = eval_kwargs(context.config, context.device)
+        result = evaluate_in_real_bamdp(context.family, policy, belief, keep_rollout=True, **kwargs)
+        bad = (~torch.isfinite(result.per_task)).nonzero().flatten().tolist()
+        if bad:
+            raise FloatingPointError(
+                f"{self.name}: the real return is not finite on "
+                f"{len(bad)} of {result.per_task.numel()} tasks (first: task {bad[0]})"
+            )
+        state.last_evaluation = result
+        state.iteration(self.iteration)["eval"] = result.summary()
+        context.log_scalar(f"it{self.iteration}/eval/return", result.mean, state.completed)
+        return state
+
+
+@dataclass(frozen=True)
+class Bounds(Phase):
+    """The random-policy and (optionally) oracle returns on the evaluation tasks.
+
+    Writes ``results["bounds"]``.
+
+    Example:
+        >>> Bounds("bounds", iteration=0).name
+        'bounds'
+    """
+
+    def run(self, state: RunState, context: RunContext) -> RunState:
+        config = context.config
+        oracle = None
+        if config.bounds.oracle:
+            oracle = dataclasses.replace(
+                config.sac,
+                total_transitions=config.bounds.oracle_transitions,
+                device=str(context.device),
+            )
+        state.results["bounds"] = evaluate_bounds(
+            context.family,
+            eval_kwargs(config, context.device),
+            random=config.bounds.random,
+            oracle_sac=oracle,
+            progress=config.progress,
+            device=context.device,
+        )
+        return state
+
+
+def record_divergence(
+    name: str, counts: dict[str, int], stats: dict[str, float], results: dict[str, Any]
+) -> None:
+    """Records a planning phase's diverged simulated steps (SPEC §5 handles them: clipped,
+    ended, punished) and warns, naming the phase, when model predictions were not finite."""
+    results["phases"].setdefault(name, {}).update(
+        diverged_steps=counts["diverged"], non_finite_steps=counts["non_finite"]
+    )
+    if counts["non_finite"]:
+        warnings.warn(
+            f"{name}: {counts['non_finite']} simulated steps (of {int(stats['transitions'])} "
+            "transitions) had non-finite model predictions; each ended its episode as a "
+            "divergence (SPEC §5)",
+            RuntimeWarning,
+            stacklevel=2,
+        )

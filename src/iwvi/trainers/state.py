@@ -1,0 +1,145 @@
+"""The run state: everything the phases of a run read and write, in one public object."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from iwvi.data.offline import split_tasks
+from iwvi.evaluation.real import EvalResult
+from iwvi.models.bamdp import BAMDPModel
+from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
+from iwvi.models.prior import GaussianMixture
+
+__all__ = ["BeliefPrior", "RunState"]
+
+
+@dataclass
+class BeliefPrior:
+    """β⁰, the prior of the online belief: a Gaussian ``(loc, log_var)`` and, with the
+    VampPrior, the mixture whose moment-matched Gaussian it is."""
+
+    loc: torch.Tensor
+    log_var: torch.Tensor
+    mixture: GaussianMixture | None = None
+
+
+@dataclass
+class RunState:
+    """What a run has learned so far; each phase reads some fields and writes others.
+
+    The phases of :mod:`iwvi.trainers.phases` say in their docstrings which fields they
+    read and write. Hooks receive this object (read it; write only ``results``).
+    :meth:`state_dict` holds only tensors, numbers, strings, lists and dicts, so a
+    checkpoint loads with ``torch.load(..., weights_only=True)``.
+
+    Example:
+        >>> from iwvi.data import collect_offline_dataset
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> from iwvi.models import BAMDPModel, DensityRatioModel, PenaltyModel
+        >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=4, num_transitions=10)
+        >>> state = RunState(data, 1, BAMDPModel(2, 1), PenaltyModel(2, 1, 1),
+        ...     DensityRatioModel(2, 1, 1), state_bound=torch.full((2,), 10.0))
+        >>> state.train_data.batch_size, state.valid_data.batch_size
+        (torch.Size([3, 10]), torch.Size([1, 10]))
+    """
+
+    data: TensorDictBase
+    """the validated ``[M, N]`` offline dataset (first ``num_validation`` tasks validate)"""
+    num_validation: int
+    """how many leading tasks of ``data`` are validation tasks"""
+    model: BAMDPModel
+    """the BAMDP model (set encoder q_φ and latent dynamics decoder P̂_θ)"""
+    penalty: PenaltyModel
+    """û, the learned model-error estimate"""
+    ratio: DensityRatioModel
+    """ŵ, the density ratio d_sim^π / d_off"""
+    state_bound: torch.Tensor
+    """per-dimension bound of simulated states (SPEC §5's divergence rule)"""
+    target_policy: TensorDictModuleBase | None = None
+    """policy evaluation: the fixed policy whose behaviour the model is fitted for"""
+    task_loc: torch.Tensor | None = None
+    """μ_m of every task ``[M, z]`` (written by every model fit)"""
+    task_log_var: torch.Tensor | None = None
+    """log σ²_m of every task ``[M, z]``"""
+    h_min: float | None = None
+    """h̃_min, the smallest per-transition model loss (eq. 13)"""
+    prior: BeliefPrior | None = None
+    """β⁰ (written by the penalty-and-prior phase)"""
+    kappa: float | None = None
+    """κ̃, the penalty coefficient (eq. 13)"""
+    ratio_weight: torch.Tensor | None = None
+    """ŵ on every offline transition ``[M, N]`` (written by every ratio fit)"""
+    policy_state: dict[str, Any] | None = None
+    """the planned policy's networks (and what a warm start needs), written by planning"""
+    results: dict[str, Any] = field(default_factory=lambda: {"iterations": {}, "phases": {}})
+    """everything that goes to ``results.json``"""
+    completed: int = 0
+    """how many phases of the run have finished"""
+    last_simulated: TensorDictBase | None = None
+    """the last simulated occupancy data (not checkpointed; for hooks)"""
+    last_evaluation: EvalResult | None = None
+    """the last real-BAMDP evaluation (not checkpointed; for hooks)"""
+
+    @property
+    def train_data(self) -> TensorDictBase:
+        """The training tasks of ``data``."""
+        return split_tasks(self.data, self.num_validation)[0]
+
+    @property
+    def valid_data(self) -> TensorDictBase:
+        """The validation tasks of ``data``."""
+        return split_tasks(self.data, self.num_validation)[1]
+
+    def iteration(self, index: int) -> dict[str, Any]:
+        """The ``results["iterations"]`` entry of outer iteration ``index``."""
+        return self.results["iterations"].setdefault(str(index), {})
+
+    def phase_record(self, name: str) -> dict[str, Any]:
+        """The ``results["phases"]`` entry of the phase (or fit) ``name``."""
+        return self.results["phases"].setdefault(name, {})
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (model weights, encodings, results)."""
+        prior = self.prior
+        return {
+            "completed": self.completed,
+            "model": self.model.state_dict(),
+            "penalty": self.penalty.state_dict(),
+            "ratio": self.ratio.state_dict(),
+            "task_loc": self.task_loc,
+            "task_log_var": self.task_log_var,
+            "prior_loc": None if prior is None else prior.loc,
+            "prior_log_var": None if prior is None else prior.log_var,
+            "prior_mixture": None
+            if prior is None or prior.mixture is None
+            else prior.mixture.state(),
+            "h_min": self.h_min,
+            "kappa": self.kappa,
+            "ratio_weight": self.ratio_weight,
+            "policy_state": self.policy_state,
+            "results": self.results,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores a :meth:`state_dict` in place."""
+        self.completed = state["completed"]
+        self.model.load_state_dict(state["model"])
+        self.penalty.load_state_dict(state["penalty"])
+        self.ratio.load_state_dict(state["ratio"])
+        self.task_loc, self.task_log_var = state["task_loc"], state["task_log_var"]
+        self.prior = None
+        if state["prior_loc"] is not None:
+            mixture = state["prior_mixture"]
+            self.prior = BeliefPrior(
+                state["prior_loc"],
+                state["prior_log_var"],
+                None if mixture is None else GaussianMixture(**mixture),
+            )
+        self.h_min, self.kappa = state["h_min"], state["kappa"]
+        self.ratio_weight = state["ratio_weight"]
+        self.policy_state, self.results = state["policy_state"], state["results"]
