@@ -38,7 +38,15 @@ from tensordict import TensorDictBase
 from iwvi.data import load_dataset
 from iwvi.planning.sac import SACPlanner
 from iwvi.tasks import make_family
-from iwvi.trainers.joint import POLICY_OBS_KEYS, JointTrainer
+from iwvi.trainers import (
+    POLICY_OBS_KEYS,
+    RunContext,
+    Trainer,
+    make_run_state,
+    phase_seed,
+    programs,
+)
+from iwvi.trainers.state import RunState
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 sys.path.insert(0, str(RECIPES))
@@ -52,12 +60,12 @@ class _ReachedPlanning(Exception):
     pass
 
 
-def _stop_before_planning(trainer: JointTrainer, phase) -> None:
+def _stop_before_planning(state: RunState, phase) -> None:
     if phase.name == SNAPSHOT_AFTER:
         raise _ReachedPlanning
 
 
-def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
+def make_trainer(args: argparse.Namespace, scratch: Path) -> Trainer:
     """The run's trainer at ``it2/planning``, from the snapshot (made first if missing)."""
     overrides = [f"task={args.task}", f"seed={args.seed}", f"run_dir={scratch}"]
     overrides += [
@@ -70,8 +78,13 @@ def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
         config = to_run_config(compose("joint_opt", overrides=overrides))
     family = make_family(config.task, variant=config.variant)
     data, _ = load_dataset(Path(args.run_dir) / "offline_data", family)
-    trainer = JointTrainer(config, family, data, scratch)
-    index = [phase.name for phase in trainer.phases].index(PHASE)
+
+    def build() -> Trainer:
+        state = make_run_state(config, family, data)
+        return Trainer(programs.joint(config), state, RunContext(config, family), scratch)
+
+    trainer = build()
+    index = trainer.phase_names.index(PHASE)
     snapshot = Path(args.snapshot)
     if not snapshot.exists():  # run the phases before it, as the run did, and keep that checkpoint
         trainer.register_op("on_checkpoint", _stop_before_planning)
@@ -79,14 +92,15 @@ def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
             trainer.train()
         except _ReachedPlanning:
             shutil.copyfile(trainer.checkpoint_path, snapshot)
-        trainer = JointTrainer(config, family, data, scratch)
+        trainer = build()
     trainer.load_state_dict(torch.load(snapshot, weights_only=False, map_location="cpu"))
-    if trainer.completed != index:
+    if trainer.state.completed != index:
         raise ValueError(
-            f"snapshot {str(snapshot)!r} has {trainer.completed} phases done; expected {index} "
+            f"snapshot {str(snapshot)!r} has {trainer.state.completed} phases done; expected {index} "
             f"(saved after it2/penalty)"
         )
-    torch.manual_seed(trainer._phase_seed(index) if args.torch_seed is None else args.torch_seed)
+    seed = phase_seed(config.seed, index) if args.torch_seed is None else args.torch_seed
+    torch.manual_seed(seed)
     return trainer
 
 
@@ -100,12 +114,13 @@ def min_q(planner: SACPlanner, td: TensorDictBase) -> torch.Tensor:
     return torch.stack(values).min(0).values
 
 
-def value_bound(trainer: JointTrainer, planner: SACPlanner) -> float:
+def value_bound(trainer: Trainer, planner: SACPlanner) -> float:
     """The largest soft value (as −``loss_actor`` reads it) any policy can reach."""
-    last = trainer.penalty.net.body[-1]
+    last = trainer.state.penalty.net.body[-1]
     lowest_penalty = float(last.bias.detach().squeeze() - last.weight.detach().abs().sum())
-    bonus = trainer.kappa * max(0.0, -lowest_penalty)
-    low, high = trainer.family.action_low, trainer.family.action_high
+    bonus = trainer.state.kappa * max(0.0, -lowest_penalty)
+    family = trainer.context.family
+    low, high = family.action_low, family.action_high
     entropy = planner.config.alpha * float(torch.log(high - low).sum())
     gamma = planner.config.gamma
     return (bonus + entropy) * gamma / (1 - gamma) + entropy
@@ -114,18 +129,19 @@ def value_bound(trainer: JointTrainer, planner: SACPlanner) -> float:
 def replay(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory() as scratch:  # the trainer's run_dir: nothing is written
         trainer = make_trainer(args, Path(scratch))
-    warm = trainer.config.joint.warm_start_policy and not args.fresh_critic
-    init = trainer.policy_state if warm else None
-    planner = trainer._make_planner(init, seed=int(torch.randint(2**31 - 1, ())))  # as the run
+    state, context = trainer.state, trainer.context
+    warm = context.config.joint.warm_start_policy and not args.fresh_critic
+    init = state.policy_state if warm else None
+    planner = context.planner(state, init, int(torch.randint(2**31 - 1, ())))  # as the run
     if args.fresh_critic:
-        actor = {k: v for k, v in trainer.policy_state.items() if k.startswith("actor_network")}
+        actor = {k: v for k, v in state.policy_state.items() if k.startswith("actor_network")}
         planner.load_policy_state({**planner.policy_state(), **actor})
     storage, reference, rows = planner.replay_buffer.storage, None, []
     while planner.transitions < args.transitions:
         stats = planner.train(1000, progress=False)
         n = len(storage)
         chunk = storage[max(0, n - 1000) : n].reshape(-1)
-        angle = chunk["observation"][:, trainer.family.angle_dims[0]].abs()
+        angle = chunk["observation"][:, context.family.angle_dims[0]].abs()
         q, spun = min_q(planner, chunk), angle > 2 * math.pi
         row = {
             k: round(float(stats[k]), 3) for k in ("episode_return", "loss_actor", "loss_qvalue")

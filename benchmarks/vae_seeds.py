@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 from pathlib import Path
 
 import torch
@@ -25,7 +24,8 @@ from hydra import compose, initialize_config_dir
 
 from iwvi.data import collect_offline_dataset
 from iwvi.tasks import make_family
-from iwvi.trainers.joint import JointTrainer
+from iwvi.trainers import RunContext, make_run_state, phase_seed
+from iwvi.trainers.phases import FitModel
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 sys.path.insert(0, str(RECIPES))
@@ -54,15 +54,14 @@ def diagnose(task: str, seed: int, angle_features: bool = True) -> dict:
         num_transitions=config.data.num_transitions,
         seed=seed,
     )
-    with tempfile.TemporaryDirectory() as run_dir:
-        trainer = JointTrainer(config, family, data, run_dir)
-        index = next(i for i, p in enumerate(trainer.phases) if p.name == "it1/vae")
-        torch.manual_seed(trainer._phase_seed(index))
-        trainer.phases[index].run()
-    fit = trainer.results["phases"]["it1/vae"]
-    model, nv = trainer.model, config.data.num_validation
-    nll = per_task_nll(model, trainer.data, trainer.task_loc)
-    state = trainer.data["observation"]
+    run = make_run_state(config, family, data)
+    index = 1 if config.bounds.random or config.bounds.oracle else 0  # it1/vae, as in the run
+    torch.manual_seed(phase_seed(config.seed, index))
+    FitModel("it1/vae", 1).run(run, RunContext(config, family))
+    fit = run.results["phases"]["it1/vae"]
+    model, nv = run.model, config.data.num_validation
+    nll = per_task_nll(model, run.data, run.task_loc)
+    state = run.data["observation"]
     outside = outside_fraction(state[nv:], state[:nv])
     valid_nll, train_nll = nll[:nv], nll[nv:]
     worst = valid_nll.argsort(descending=True)[:3]

@@ -16,7 +16,7 @@ from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.planning import SACConfig, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum, make_family
-from iwvi.trainers.joint import JointTrainer
+from iwvi.trainers import RunContext, Trainer, make_run_state, programs
 from test_trainer import tiny_config
 
 cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
@@ -61,5 +61,7 @@ def test_trainer_end_to_end_on_cuda(tmp_path):
     config = dataclasses.replace(tiny_config(), device="cuda")  # the planner follows it
     family = make_family(config.task)
     data = collect_offline_dataset(family, 6, 30, seed=0, device="cuda")
-    results = JointTrainer(config, family, data, tmp_path).train()
+    state = make_run_state(config, family, data)
+    trainer = Trainer(programs.joint(config), state, RunContext(config, family), tmp_path)
+    results = trainer.train()
     assert math.isfinite(results["joint_return"])

@@ -21,9 +21,8 @@ from iwvi.models import (
 from iwvi.models.belief import gaussian_kl
 from iwvi.planning.config import SACConfig
 from iwvi.tasks import make_family
-from iwvi.trainers import FitConfig, fit_vamp_prior
+from iwvi.trainers import FitConfig, RunContext, Trainer, fit_vamp_prior, make_run_state, programs
 from iwvi.trainers.builders import make_belief
-from iwvi.trainers.joint import JointTrainer
 
 
 def bimodal_tasks(num_tasks: int, num_transitions: int, generator: torch.Generator):
@@ -200,18 +199,23 @@ def test_trainer_runs_with_a_vamp_prior_and_checkpoints_it(tmp_path):
     config = tiny_vamp_config()
     family = make_family(config.task)
     data = collect_offline_dataset(family, 6, 20, seed=0)
-    trainer = JointTrainer(config, family, data, tmp_path)
+
+    def build() -> Trainer:
+        state = make_run_state(config, family, data)
+        return Trainer(programs.joint(config), state, RunContext(config, family), tmp_path)
+
+    trainer = build()
     results = trainer.train()
     assert "two_stage_return" in results
     assert results["phases"]["it1/prior"]["epochs"] <= 5
-    mixture = trainer.prior_mixture
+    mixture = trainer.state.prior.mixture
     assert mixture.num_components == 3
     loc, log_var = mixture.moments()
-    torch.testing.assert_close(trainer.prior_loc, loc)
-    torch.testing.assert_close(trainer.prior_log_var, log_var)
-    belief = trainer._belief()
+    torch.testing.assert_close(trainer.state.prior.loc, loc)
+    torch.testing.assert_close(trainer.state.prior.log_var, log_var)
+    belief = trainer.context.belief(trainer.state)
     assert isinstance(belief, GridBelief) and belief.prior_density is mixture
-    resumed = JointTrainer(config, family, data, tmp_path)
+    resumed = build()
     resumed.load_state_dict(trainer.state_dict())
-    torch.testing.assert_close(resumed.prior_mixture.loc, mixture.loc)
-    torch.testing.assert_close(resumed.prior_mixture.log_weights, mixture.log_weights)
+    torch.testing.assert_close(resumed.state.prior.mixture.loc, mixture.loc)
+    torch.testing.assert_close(resumed.state.prior.mixture.log_weights, mixture.log_weights)
