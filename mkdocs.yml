@@ -23,6 +23,7 @@ nav:
       - Compose the modules in your own TorchRL pipeline: tutorials/torchrl-pipeline.md
       - Bring your own task family and dataset: tutorials/custom-task.md
       - Watch a run on wandb: tutorials/wandb.md
+      - Your own phase in the MM loop: tutorials/phases.md
   - Design:
       - Architecture: architecture.md
       - Deviations from the paper: deviations.md

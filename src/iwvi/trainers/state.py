@@ -40,7 +40,8 @@ class RunState:
     Example:
         >>> from iwvi.data import collect_offline_dataset
         >>> from iwvi.tasks import ViscousPendulum
-        >>> from iwvi.models import BAMDPModel, DensityRatioModel, PenaltyModel
+        >>> from iwvi.models import BAMDPModel
+        >>> from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
         >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=4, num_transitions=10)
         >>> state = RunState(data, 1, BAMDPModel(2, 1), PenaltyModel(2, 1, 1),
         ...     DensityRatioModel(2, 1, 1), state_bound=torch.full((2,), 10.0))
