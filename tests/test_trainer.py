@@ -266,3 +266,11 @@ def test_recipe_refuses_a_run_dir_of_another_config(tmp_path):
     cmd, env = _recipe(tmp_path / "run", "joint.outer_iterations=1", "seed=5")
     out = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert out.returncode != 0 and "holds a run with another config" in out.stderr
+
+
+def test_final_ratio_refit_adds_one_ratio_fit_before_the_penalty():
+    config = tiny_config(outer=2)
+    config.joint.final_ratio_refit = True
+    names = [p.name for p in programs.joint(config)]
+    assert names[names.index("it2/iw1/vae") + 1 : names.index("it2/penalty")] == ["it2/iw2/ratio"]
+    assert [p.name for p in programs.policy_evaluation(config)][-1] == "it2/iw2/ratio"

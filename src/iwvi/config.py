@@ -185,6 +185,9 @@ class JointConfig:
     """ν, the weight of KL(q ‖ p)"""
     warm_start_policy: bool = True
     """start each planning phase from the previous policy"""
+    final_ratio_refit: bool = False
+    """after the last weighted VAE round, refit ŵ once more with the final model, so the
+    iteration's κ̃ uses weights of the model it penalises (the authors' code)"""
 
     def __post_init__(self) -> None:
         check_field(self, "outer_iterations", self.outer_iterations >= 1, ">= 1")

@@ -41,11 +41,15 @@ def plan_and_evaluate(iteration: int) -> list[Phase]:
 
 
 def importance_weighted_rounds(config: RunConfig, iteration: int) -> list[Phase]:
-    """Algorithm 3: ``iw_iterations`` × [κ̃ → simulated data → ŵ, weighted VAE]."""
+    """Algorithm 3: ``iw_iterations`` × [κ̃ → simulated data → ŵ, weighted VAE], and with
+    ``joint.final_ratio_refit`` one more ŵ fit for the final model (``it<k>/iw<n>/ratio``)."""
     phases: list[Phase] = []
-    for j in range(config.joint.iw_iterations):
+    rounds = config.joint.iw_iterations
+    for j in range(rounds):
         phases.append(FitRatio(f"it{iteration}/iw{j}/ratio", iteration))
         phases.append(FitModel(f"it{iteration}/iw{j}/vae", iteration, weighted=True))
+    if config.joint.final_ratio_refit:
+        phases.append(FitRatio(f"it{iteration}/iw{rounds}/ratio", iteration))
     return phases
 
 
