@@ -8,7 +8,7 @@ batched over the tasks and is compared with
 - ``exact``: F's minimiser computed independently of the updaters: the log-likelihood of the
   episode on a fine grid (4001 points, 201² for z_dim 2) and ``(loc, log_var)`` minimised by
   L-BFGS in float64 with the expectation as a dense sum over that grid; every step;
-- ``brute``: :class:`~iwvi.models.belief.BruteForceBelief` (Adam lr 2e-3, ≤ 5000 iterations,
+- ``brute``: ``BruteForceBelief`` of ``benchmarks/belief_reference.py`` (Adam lr 2e-3, ≤ 5000 iterations,
   patience 5, best of ``--bf-starts`` starts) at the ``--checkpoints`` steps (it restarts
   from scratch at every step, so checkpoints are exactly what it would give there).
 
@@ -27,11 +27,11 @@ from collections.abc import Callable
 
 import torch
 
+from benchmarks.belief_reference import BruteForceBelief
 from iwvi.data import collect_offline_dataset
 from iwvi.models import GaussianDynamicsNet, gaussian_log_prob
 from iwvi.models.belief import (
     BeliefUpdater,
-    BruteForceBelief,
     GaussianFilterBelief,
     GridBelief,
     VariationalBelief,

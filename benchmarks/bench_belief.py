@@ -18,9 +18,9 @@ import time
 import torch
 
 from benchmarks.belief_accuracy import brute_force_at, fit_latent_decoder, random_policy, rollout
+from benchmarks.belief_reference import BruteForceBelief
 from iwvi.models.belief import (
     BeliefUpdater,
-    BruteForceBelief,
     GaussianFilterBelief,
     GridBelief,
     VariationalBelief,

@@ -15,11 +15,11 @@ import time
 import torch
 from torchrl.envs.utils import RandomPolicy
 
+from benchmarks.belief_reference import BruteForceBelief
 from benchmarks.common import peak_rss_mb, print_table, setup
 from iwvi.config import BeliefConfig
 from iwvi.envs import SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
-from iwvi.models.belief import BruteForceBelief
 from iwvi.tasks import ViscousPendulum
 from iwvi.trainers.builders import make_belief
 

@@ -8,11 +8,11 @@ import pytest
 import torch
 from tensordict import TensorDict
 
+from benchmarks.belief_reference import BruteForceBelief
 from iwvi.data import collect_offline_dataset
 from iwvi.models import GaussianDynamicsNet, gaussian_log_prob
 from iwvi.models.belief import (
     BeliefUpdate,
-    BruteForceBelief,
     GaussianFilterBelief,
     GridBelief,
     VariationalBelief,

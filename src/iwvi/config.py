@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from iwvi.models.bamdp import ModelConfig
+from iwvi.models.belief import available_beliefs
 from iwvi.planning.config import SACConfig
 from iwvi.trainers.fitting import FitConfig
 from iwvi.trainers.prior_fit import VAMP_FIT
@@ -63,7 +64,8 @@ class BeliefConfig:
 
     kind: str = "grid"
     """grid (exact posterior on a grid, then a Gaussian fit), filter (one Gaussian
-    filter/Laplace step per transition) or variational (the faithful update, warm-started)"""
+    filter/Laplace step per transition), variational (the faithful update, warm-started) or
+    any kind added with iwvi.models.belief.register_belief"""
     grid_size: int | None = None
     """grid points per latent dimension; None: 64 for z_dim 1, 16 for z_dim 2, 8 for z_dim 3"""
     grid_span: float = 4.0
@@ -82,7 +84,7 @@ class BeliefConfig:
     """optimisation of the pseudo-inputs (full-batch Adam, early-stopped on validation tasks)"""
 
     def __post_init__(self) -> None:
-        kinds = ("grid", "filter", "variational")
+        kinds = available_beliefs()
         _require(self.kind in kinds, "belief.kind", self.kind, f"one of {kinds}")
         priors = ("gaussian", "vamp")
         _require(self.prior in priors, "belief.prior", self.prior, f"one of {priors}")

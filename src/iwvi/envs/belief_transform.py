@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import Composite
 from torchrl.envs import Transform
 
-from iwvi.models.belief import BeliefUpdater
+from iwvi.models.belief import BeliefUpdate, BeliefUpdater
 
 __all__ = ["BeliefTransform"]
 
@@ -17,8 +17,10 @@ class BeliefTransform(Transform):
     """Adds the belief ``q_b(z)`` to an env's tensordicts and updates it at every step.
 
     At reset the belief is the updater's prior; after a step it is updated with the observed
-    transition ``(s, a, s')``. With it, a policy planned in the simulation BAMDP runs
-    unchanged in the real BAMDP (or any env with the same state layout).
+    transition ``(s, a, s')`` by a :class:`~iwvi.models.belief.BeliefUpdate` (the one
+    TensorDictModule that reads the transition and the belief and writes the next belief).
+    With it, a policy planned in the simulation BAMDP runs unchanged in the real BAMDP (or any
+    env with the same state layout).
 
     Args:
         belief: a belief updater (``init_state``/``update``/``state_spec``).
@@ -46,8 +48,15 @@ class BeliefTransform(Transform):
         belief_key: NestedKey = "belief",
     ) -> None:
         super().__init__(in_keys=[], out_keys=[belief_key])
-        self.belief = belief
+        self.belief_update = BeliefUpdate(
+            belief, state_key, action_key, unravel_key(("next", state_key)), belief_key
+        )
         self.state_key, self.action_key, self.belief_key = state_key, action_key, belief_key
+
+    @property
+    def belief(self) -> BeliefUpdater:
+        """The belief updater."""
+        return self.belief_update.updater
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
@@ -57,13 +66,11 @@ class BeliefTransform(Transform):
 
     @torch.no_grad()
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        belief = self.belief.update(
-            tensordict.get(self.belief_key),
-            tensordict.get(self.state_key),
-            tensordict.get(self.action_key),
-            next_tensordict.get(self.state_key),
-        )
-        next_tensordict.set(self.belief_key, belief)
+        # a shallow view (s, a, belief, next=next_tensordict): the module writes the next
+        # belief into next_tensordict itself
+        transition = tensordict.select(self.state_key, self.action_key, self.belief_key)
+        transition.set("next", next_tensordict)
+        self.belief_update(transition)
         return next_tensordict
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:

@@ -4,7 +4,6 @@ from iwvi.models.bamdp import BAMDPModel, ModelConfig, aggregate_posterior_gauss
 from iwvi.models.belief import (
     BeliefUpdate,
     BeliefUpdater,
-    BruteForceBelief,
     GaussianFilterBelief,
     GridBelief,
     VariationalBelief,
@@ -20,7 +19,6 @@ __all__ = [
     "BAMDPModel",
     "BeliefUpdate",
     "BeliefUpdater",
-    "BruteForceBelief",
     "GaussianDynamicsNet",
     "GaussianFilterBelief",
     "GaussianMixture",
