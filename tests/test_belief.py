@@ -3,22 +3,33 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import TransformedEnv
 
 from benchmarks.belief_reference import BruteForceBelief
+from iwvi.config import BeliefConfig
 from iwvi.data import collect_offline_dataset
+from iwvi.envs import BeliefTransform
 from iwvi.models import GaussianDynamicsNet, gaussian_log_prob
 from iwvi.models.belief import (
     BeliefUpdate,
     GaussianFilterBelief,
     GridBelief,
     VariationalBelief,
+    available_beliefs,
+    belief_factory,
     gaussian_kl,
+    register_belief,
 )
-from iwvi.tasks import ViscousPendulum
+from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+from iwvi.trainers.builders import make_belief
+
+CONCEPTS = Path(__file__).resolve().parents[1] / "docs" / "concepts.md"
 
 FAST = {
     "grid": lambda net, **kw: GridBelief(net, **kw),
@@ -331,3 +342,75 @@ def test_bad_arguments_raise_clear_errors():
     with pytest.raises(TypeError, match="decoder"):
         GridBelief(torch.nn.Linear(2, 2))
     VariationalBelief(net4)  # any z_dim for the variational updaters
+
+
+def test_make_belief_builds_each_registered_kind_with_its_config_options():
+    net, prior = GaussianDynamicsNet(2, 1, 2), (torch.zeros(2), torch.zeros(2))
+    assert available_beliefs()[:3] == ("grid", "filter", "variational")
+    grid = make_belief(BeliefConfig(grid_size=5, grid_span=2.0), net, *prior, 30)
+    assert type(grid) is GridBelief and grid.num_points == 25 and grid.span == 2.0
+    flt = make_belief(BeliefConfig(kind="filter", iterations=3), net, *prior, 30)
+    assert type(flt) is GaussianFilterBelief and flt.num_iters == 3
+    var = make_belief(BeliefConfig(kind="variational", iterations=4), net, *prior, 30)
+    assert type(var) is VariationalBelief and (var.num_iters, var.horizon) == (4, 30)
+
+
+def test_registry_rejects_unknown_duplicate_and_bad_entries():
+    with pytest.raises(ValueError, match=r"belief.kind='nope'; expected one of \('grid'"):
+        BeliefConfig(kind="nope")
+    with pytest.raises(ValueError, match=r"belief\.kind='nope'"):
+        belief_factory("nope")
+    with pytest.raises(ValueError, match="already registered"):
+        register_belief("grid", VariationalBelief)
+    assert belief_factory("grid").__self__ is GridBelief  # left as it was
+    with pytest.raises(TypeError, match="BeliefUpdater subclass or a factory"):
+        register_belief("a_module", torch.nn.Linear)
+    with pytest.raises(ValueError, match="non-empty string"):
+        register_belief("", GridBelief)
+
+
+def test_a_registered_factory_is_a_config_kind():
+    calls = []
+
+    def coarse_grid(config, decoder, prior_loc, prior_log_var, horizon, prior_density):
+        calls.append(horizon)
+        return GridBelief(decoder, prior_loc, prior_log_var, grid_size=4)
+
+    register_belief("test_coarse_grid", coarse_grid)
+    register_belief("test_coarse_grid", coarse_grid, replace=True)
+    net = GaussianDynamicsNet(2, 1, 1)
+    config = BeliefConfig(kind="test_coarse_grid")
+    assert make_belief(config, net, torch.zeros(1), torch.zeros(1), 7).num_points == 4
+    assert calls == [7]
+
+
+def test_docs_example_adds_a_belief_updater():
+    """The "Adding a belief updater" section of docs/concepts.md runs and does what it says."""
+    section = CONCEPTS.read_text().split("### Adding a belief updater", 1)[1].split("\n#", 1)[0]
+    blocks = re.findall(r"^```python\n(.*?)^```$", section, re.MULTILINE | re.DOTALL)
+    assert blocks
+    namespace: dict = {}
+    for code in blocks:
+        exec(compile(code, str(CONCEPTS), "exec"), namespace)
+    assert "fixed_prior" in available_beliefs()
+    updater = namespace["updater"]
+    assert type(updater) is namespace["FixedPriorBelief"]
+    assert torch.equal(namespace["belief"]["log_var"], torch.zeros(4, 1))
+
+
+def test_belief_transform_updates_through_the_updater():
+    """The transform's next belief is the updater's update of the observed transition."""
+    torch.manual_seed(0)
+    updater = GridBelief(GaussianDynamicsNet(2, 1, 1), grid_size=8)
+    env = TransformedEnv(TaskFamilyEnv(ViscousPendulum(), [3]), BeliefTransform(updater))
+    assert env.transform.belief is updater
+    td = env.rollout(2)
+    for t in range(2):
+        expected = updater.update(
+            td["belief"][:, t],
+            td["observation"][:, t],
+            td["action"][:, t],
+            td["next", "observation"][:, t],
+        )
+        assert (td["next", "belief"][:, t] == expected).all()
+    assert not torch.equal(td["next", "belief", "loc"][:, 1], td["belief", "loc"][:, 0])
