@@ -151,7 +151,7 @@ def test_grid_log_lik_is_the_decoder_log_prob(pendulum):
     net, states, actions, _ = pendulum
     updater = GridBelief(net, grid_size=16)
     s, a, s2 = states[:3, 0], actions[:3, 0], states[:3, 1]
-    log_lik = updater._log_lik(s, a, s2 - s)
+    log_lik = updater.update(updater.init_state(3), s, a, s2)["log_lik"]  # shifted to max 0
     grid = updater.grid.expand(3, -1, -1)
     expected = net.log_prob(
         s.unsqueeze(1).expand(-1, 16, -1),
@@ -159,6 +159,7 @@ def test_grid_log_lik_is_the_decoder_log_prob(pendulum):
         grid,
         (s2 - s).unsqueeze(1).expand(-1, 16, -1),
     )
+    expected = expected - expected.amax(-1, keepdim=True)
     torch.testing.assert_close(log_lik, expected, rtol=1e-5, atol=1e-4)
 
 
