@@ -17,6 +17,7 @@ from iwvi.utils.checks import check_field
 __all__ = ["EarlyStoppedFitter", "FitConfig", "FitResult"]
 
 LossFn = Callable[[TensorDictBase], TensorDictBase]
+KEEP_CHOICES = ("best", "last")
 
 
 @dataclass
@@ -36,6 +37,9 @@ class FitConfig:
     score_initial: bool = True
     """score the model as it comes in as epoch 0, so a warm start that no epoch improves on
     is kept (off: the best of epochs 1, 2, ... is restored even when all are worse)"""
+    keep: str = "best"
+    """best: restore the best-scoring epoch's parameters; last: keep the final epoch's (the
+    authors' code); early stopping decides when to stop either way"""
 
     def __post_init__(self) -> None:
         for name in ("lr", "patience", "max_epochs"):
@@ -43,13 +47,16 @@ class FitConfig:
         if self.tasks_per_step is not None:
             check_field(self, "tasks_per_step", self.tasks_per_step >= 1, ">= 1 or None")
         check_field(self, "min_delta", self.min_delta >= 0, ">= 0")
+        check_field(self, "keep", self.keep in KEEP_CHOICES, f"one of {KEEP_CHOICES}")
 
 
 @dataclass
 class FitResult:
-    """What a fit did: the restored best epoch (0: the model it started from, with
-    ``FitConfig.score_initial``), its validation loss, the validation loss before the first
-    epoch, the curves, the time."""
+    """What a fit did: the best epoch (0: the model it started from, with
+    ``FitConfig.score_initial``), its validation loss, the epochs run, the validation loss
+    before the first epoch, the curves, the time, and the epoch whose parameters the module
+    holds after the fit (``kept_epoch``: ``best_epoch`` with ``keep="best"``, ``epochs`` with
+    ``keep="last"``) with its validation loss."""
 
     best_epoch: int
     best_valid_loss: float
@@ -57,10 +64,16 @@ class FitResult:
     seconds: float
     initial_valid_loss: float
     history: dict[str, list[float]] = field(default_factory=dict)
+    kept_epoch: int | None = None
+    kept_valid_loss: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kept_epoch is None:  # a best-keeping fit
+            self.kept_epoch, self.kept_valid_loss = self.best_epoch, self.best_valid_loss
 
 
 class EarlyStoppedFitter:
-    """Adam on a TorchRL-style loss with early stopping on validation tasks; restores the best.
+    """Adam on a TorchRL-style loss with early stopping on validation tasks.
 
     ``loss_fn(batch)`` returns a TensorDict whose ``loss_*`` entries are summed and minimised;
     its other scalar entries are logged as diagnostics. Batches are tensordicts whose first
@@ -71,6 +84,15 @@ class EarlyStoppedFitter:
     (a fixed seed), so epochs are compared on common noise. A non-finite training or
     validation loss stops the fit with a ``FloatingPointError`` naming the fit and the epoch
     (``it1/vae: training loss is nan at epoch 12 ...``), after restoring the best state.
+
+    The fit stops after ``patience`` epochs in a row that do not lower the best validation
+    loss by more than ``min_delta`` (or at ``max_epochs``). With ``config.keep="best"`` (the
+    default) the module then gets the parameters of the best epoch back (with
+    ``score_initial``, epoch 0: the parameters it came in with). With ``keep="last"`` it keeps
+    the parameters after the final epoch, i.e. ``patience`` epochs after the best one unless
+    ``max_epochs`` ended the fit (as the authors' code); a fit that never improves on a scored
+    warm start then still moves for ``patience`` epochs. ``FitResult.kept_epoch`` says which
+    epoch the module holds.
 
     Args:
         module: holds the parameters being fitted (those with ``requires_grad``).
@@ -125,7 +147,8 @@ class EarlyStoppedFitter:
             return self.loss_fn(data)
 
     def fit(self, train: TensorDictBase, valid: TensorDictBase, valid_seed: int = 0) -> FitResult:
-        """Runs epochs until the validation loss stops improving, then restores the best state."""
+        """Runs epochs until the validation loss stops improving, then keeps the best or the
+        last epoch's parameters (``config.keep``)."""
         cfg = self.config
         num_tasks = train.batch_size[0]
         step = cfg.tasks_per_step or num_tasks
@@ -169,8 +192,11 @@ class EarlyStoppedFitter:
                     train=f"{train_loss:.4g}", valid=f"{valid_loss:.4g}", best=best_epoch
                 )
         bar.close()
-        self.module.load_state_dict(best_state)
         seconds = time.perf_counter() - start
+        if cfg.keep == "last":
+            last = history["valid_loss"][-1]
+            return FitResult(best_epoch, best, epoch, seconds, initial, history, epoch, last)
+        self.module.load_state_dict(best_state)
         return FitResult(best_epoch, best, epoch, seconds, initial, history)
 
     def _check_finite(
