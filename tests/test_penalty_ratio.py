@@ -136,3 +136,49 @@ def test_ratio_output_is_clamped_and_positive():
         batch_size=[3],
     )
     assert (ratio(td)["ratio"] == 10.0).all()
+
+
+def _penalised_rollout(**kwargs):
+    """Seeded 20-step rollout of a small simulation env with the constant penalty 3."""
+    from tensordict.nn import TensorDictModule
+
+    from iwvi.envs import SimulationBAMDPEnv
+    from iwvi.models.belief import GridBelief
+
+    torch.manual_seed(0)
+    model = BAMDPModel(2, 1)
+    belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=4)
+    penalty = TensorDictModule(
+        lambda s: torch.full_like(s[..., :1], 3.0), ["observation"], ["penalty"]
+    )
+    env = SimulationBAMDPEnv(
+        ViscousPendulum(),
+        model,
+        torch.zeros(3, 1),
+        torch.zeros(3, 1),
+        belief,
+        batch_size=[32],
+        state_bound=torch.tensor([4.0, 6.0]),
+        penalty=penalty,
+        penalty_coef=0.5,
+        **kwargs,
+    )
+    env.set_seed(0)
+    torch.manual_seed(1)
+    return env.rollout(20, break_when_any_done=False)
+
+
+def test_penalty_shift_and_divergence_modes_of_the_simulated_reward():
+    plain = _penalised_rollout()
+    shifted = _penalised_rollout(penalty_shift=1.0, divergence_mode="add")
+    assert (plain["observation"] == shifted["observation"]).all()  # same trajectories
+    diverged = plain["next", "terminated"].squeeze(-1)
+    assert diverged.any() and (~diverged).any()
+    reward = ViscousPendulum().reward(plain["observation"], plain["action"])
+    r_plain, r_shifted = plain["next", "reward"].squeeze(-1), shifted["next", "reward"].squeeze(-1)
+    torch.testing.assert_close(r_plain[~diverged], reward[~diverged] - 0.5 * 3.0)
+    torch.testing.assert_close(r_shifted[~diverged], reward[~diverged] - 0.5 * (3.0 - 1.0))
+    assert (r_plain[diverged] == -200.0).all()  # "set": the reward of a diverging step
+    torch.testing.assert_close(r_shifted[diverged], reward[diverged] - 0.5 * 2.0 - 200.0)
+    with pytest.raises(ValueError, match="divergence_mode='subtract'"):
+        _penalised_rollout(divergence_mode="subtract")

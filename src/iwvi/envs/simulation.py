@@ -24,10 +24,11 @@ class SimulationBAMDPEnv(EnvBase):
     ``z ~ q_φ(·|D_m)`` (or ``z = μ_m`` with ``sample_z=False``), an initial state from the
     family's law, and the prior belief. A step clips the action to its bounds, samples
     ``Δs ~ P̂_θ(·|s, a, z)``, pays the family's known reward on the pre-step state minus
-    ``penalty_coef × penalty`` (when a penalty module is plugged in), updates the belief
-    with the simulated transition, and truncates at the horizon. A state that leaves
-    ``state_bound`` is clipped, ends the episode (``terminated``) and pays
-    ``divergence_reward`` (SPEC §5).
+    ``penalty_coef × (penalty − penalty_shift)`` (when a penalty module is plugged in),
+    updates the belief with the simulated transition, and truncates at the horizon. A state
+    that leaves ``state_bound`` is clipped, ends the episode (``terminated``) and pays
+    ``divergence_reward`` (SPEC §5): as its reward (``divergence_mode="set"``) or added to
+    the step's penalised reward (``"add"``, the authors' code).
 
     All per-env state — the task index, ``z``, the task's encoding ``(μ_m, log σ²_m)``, the
     belief (under ``"belief"``) and the step count — lives in the tensordict.
@@ -44,7 +45,10 @@ class SimulationBAMDPEnv(EnvBase):
         penalty: a TensorDictModule reading the step's tensordict (observation, action, z,
             task encoding, belief) and writing ``penalty_key`` ``[B, 1]``; ``None`` for none.
         penalty_coef: κ̃ (or λ) multiplying the penalty.
-        divergence_reward: reward of a diverging step.
+        penalty_shift: subtracted from the penalty before scaling (the authors: h̃_min, giving
+            ``r − κ̃(û − h̃_min)``; 0: ``r − κ̃û``).
+        divergence_reward: reward of a diverging step (``"set"``) or added to it (``"add"``).
+        divergence_mode: ``"set"`` or ``"add"``.
         sample_z: draw ``z ~ q_m`` at reset (planning) or use ``z = μ_m`` (simulated data).
         task_assignment: ``[B]`` task index of every sub-env, fixed across resets (for
             per-task simulated data); ``None`` draws a task uniformly at each reset.
@@ -77,6 +81,8 @@ class SimulationBAMDPEnv(EnvBase):
         task_assignment: torch.Tensor | None = None,
         penalty_key: str = "penalty",
         device: torch.device | str | None = None,
+        penalty_shift: float = 0.0,
+        divergence_mode: str = "set",
     ) -> None:
         if len(batch_size) != 1:
             raise ValueError(f"batch_size={list(batch_size)}; expected one dimension [B]")
@@ -101,6 +107,9 @@ class SimulationBAMDPEnv(EnvBase):
             penalty_key,
         )
         self.divergence_reward = float(divergence_reward)
+        if divergence_mode not in ("set", "add"):
+            raise ValueError(f"divergence_mode={divergence_mode!r}; expected 'set' or 'add'")
+        self.divergence_mode, self.penalty_shift = divergence_mode, float(penalty_shift)
         self.sample_z = sample_z
         if task_assignment is not None:
             task_assignment = task_assignment.to(device, torch.int64)
@@ -160,9 +169,14 @@ class SimulationBAMDPEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self.rng.manual_seed(int(seed) if seed is not None else torch.seed())
 
-    def set_penalty(self, penalty: TensorDictModuleBase | None, coef: float) -> None:
-        """Plugs in (or removes) the penalty module and its coefficient κ̃."""
+    def set_penalty(
+        self, penalty: TensorDictModuleBase | None, coef: float, shift: float | None = None
+    ) -> None:
+        """Plugs in (or removes) the penalty module and its coefficient κ̃ (and, when given,
+        the ``penalty_shift``)."""
         self.penalty, self.penalty_coef = penalty, float(coef)
+        if shift is not None:
+            self.penalty_shift = float(shift)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         bs, dev = self.batch_size, self.device
@@ -203,6 +217,8 @@ class SimulationBAMDPEnv(EnvBase):
         reward = fam.reward(state, action).unsqueeze(-1)
         if self.penalty is not None and self.penalty_coef != 0.0:
             penalty = self.penalty(tensordict.copy().set("action", action)).get(self.penalty_key)
+            if self.penalty_shift != 0.0:
+                penalty = penalty - self.penalty_shift
             reward = reward - self.penalty_coef * penalty
         belief = self.belief.update(tensordict["belief"], state, action, next_state)
         step_count = tensordict["step_count"] + 1
@@ -217,7 +233,11 @@ class SimulationBAMDPEnv(EnvBase):
                 torch.minimum(next_state, self.state_bound), -self.state_bound
             )
         self._diverged_steps += diverged.sum()
-        reward = torch.where(diverged, torch.full_like(reward, self.divergence_reward), reward)
+        if self.divergence_mode == "add":
+            punished = reward + self.divergence_reward
+        else:
+            punished = torch.full_like(reward, self.divergence_reward)
+        reward = torch.where(diverged, punished, reward)
         return TensorDict(
             observation=next_state,
             belief=belief,
