@@ -182,3 +182,22 @@ def test_penalty_shift_and_divergence_modes_of_the_simulated_reward():
     torch.testing.assert_close(r_shifted[diverged], reward[diverged] - 0.5 * 2.0 - 200.0)
     with pytest.raises(ValueError, match="divergence_mode='subtract'"):
         _penalised_rollout(divergence_mode="subtract")
+
+
+@pytest.mark.parametrize("make", [DensityRatioModel, PenaltyModel])
+def test_raw_input_option_skips_the_standardisation(make):
+    keys, dims = ("observation", "action", "z", "task_loc", "task_log_var"), (2, 1, 1, 1, 1)
+    td = TensorDict(
+        {k: 5 + 3 * torch.randn(6, d) for k, d in zip(keys, dims, strict=True)}, batch_size=[6]
+    )
+    torch.manual_seed(0)
+    standard = make(2, 1, 1)
+    torch.manual_seed(0)
+    raw = make(2, 1, 1, standardize_inputs=False)
+    before = standard(td.clone())[standard.out_keys[0]]
+    x = torch.cat([td[k] for k in raw.in_keys], -1)
+    standard.net.fit_input_norm(x)
+    raw.net.fit_input_norm(x)  # no-op
+    torch.testing.assert_close(raw(td.clone())[raw.out_keys[0]], before)  # same init, raw inputs
+    assert not torch.allclose(standard(td.clone())[standard.out_keys[0]], before)
+    assert not any("input_norm" in k for k in raw.state_dict())

@@ -21,11 +21,18 @@ class ConditionedMLP(nn.Module):
         hidden: hidden widths.
         output: ``"identity"`` or ``"softplus_clamped"`` (softplus, clamped to ``clamp``).
         clamp: output range of ``softplus_clamped``.
+        standardize_inputs: ``input_norm`` is an :class:`~iwvi.models.Affine` (identity until
+            :meth:`fit_input_norm` sets it to the data's mean and std); ``False``: the network
+            reads raw inputs (``input_norm`` is ``nn.Identity``, as the authors' code).
 
     Example:
         >>> net = ConditionedMLP(5, (16, 16), "softplus_clamped")
         >>> bool((net(torch.zeros(3, 2), torch.zeros(3, 3)) > 0).all())
         True
+        >>> raw = ConditionedMLP(5, (16,), standardize_inputs=False)
+        >>> raw.fit_input_norm(torch.randn(10, 5))  # a no-op: raw inputs
+        >>> type(raw.input_norm).__name__
+        'Identity'
     """
 
     def __init__(
@@ -34,13 +41,22 @@ class ConditionedMLP(nn.Module):
         hidden: Sequence[int],
         output: str = "identity",
         clamp: tuple[float, float] = (1e-8, 1e8),
+        standardize_inputs: bool = True,
     ) -> None:
         super().__init__()
         if output not in ("identity", "softplus_clamped"):
             raise ValueError(f"output={output!r}; expected 'identity' or 'softplus_clamped'")
-        self.input_norm = Affine(in_dim)
+        self.standardize_inputs = bool(standardize_inputs)
+        self.input_norm = Affine(in_dim) if standardize_inputs else nn.Identity()
         self.body = mlp(in_dim, hidden, 1, activation=nn.Tanh)
         self.output, self.clamp = output, clamp
+
+    @torch.no_grad()
+    def fit_input_norm(self, x: torch.Tensor) -> None:
+        """Standardises the inputs by ``x``'s mean and std (``[..., in_dim]``, the concatenated
+        inputs); does nothing for a raw-input network."""
+        if self.standardize_inputs:
+            self.input_norm.fit(x)
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         out = self.body(self.input_norm(torch.cat(inputs, -1)))
@@ -56,6 +72,7 @@ class PenaltyModel(TensorDictModule):
     """û_{m,θ,z}(s, a): regression of the decoder's −log-likelihood (SPEC §5).
 
     Reads ``(s, a, z, μ_m, log σ²_m)`` and writes ``out_key`` ``[..., 1]``.
+    ``standardize_inputs=False`` feeds them raw (see :class:`ConditionedMLP`).
 
     Example:
         >>> from tensordict import TensorDict
@@ -75,9 +92,11 @@ class PenaltyModel(TensorDictModule):
         hidden: Sequence[int] = (16, 16, 16),
         in_keys: Sequence = _TASK_KEYS,
         out_key="penalty",
+        standardize_inputs: bool = True,
     ) -> None:
         in_dim = state_dim + action_dim + 3 * z_dim
-        super().__init__(ConditionedMLP(in_dim, hidden), in_keys=list(in_keys), out_keys=[out_key])
+        net = ConditionedMLP(in_dim, hidden, standardize_inputs=standardize_inputs)
+        super().__init__(net, in_keys=list(in_keys), out_keys=[out_key])
 
     @property
     def net(self) -> ConditionedMLP:
@@ -86,6 +105,8 @@ class PenaltyModel(TensorDictModule):
 
 class DensityRatioModel(TensorDictModule):
     """ŵ(s, a, z, μ_m) ≈ d̂^π_{θ,z}(s, a) / d^off_m(s, a) (SPEC §7): softplus, clamped.
+
+    ``standardize_inputs=False`` feeds the inputs raw (see :class:`ConditionedMLP`).
 
     Example:
         >>> from tensordict import TensorDict
@@ -105,9 +126,10 @@ class DensityRatioModel(TensorDictModule):
         clamp: tuple[float, float] = (1e-8, 1e8),
         in_keys: Sequence = _TASK_KEYS[:4],
         out_key="ratio",
+        standardize_inputs: bool = True,
     ) -> None:
         in_dim = state_dim + action_dim + 2 * z_dim
-        net = ConditionedMLP(in_dim, hidden, "softplus_clamped", clamp)
+        net = ConditionedMLP(in_dim, hidden, "softplus_clamped", clamp, standardize_inputs)
         super().__init__(net, in_keys=list(in_keys), out_keys=[out_key])
 
     @property
