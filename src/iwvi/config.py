@@ -114,10 +114,21 @@ class PenaltyConfig:
     """simulated states are bounded by this factor × the largest offline |s|"""
     fit: FitConfig = field(default_factory=FitConfig)
     """optimisation of û"""
+    divergence_mode: str = "set"
+    """set: a diverging step's reward is divergence_reward; add: divergence_reward is added
+    to its penalised reward (the authors' code)"""
+    shift_by_h_min: bool = False
+    """pay r − κ̃(û − h̃_min) (the authors' code) instead of r − κ̃û"""
+    model_loss_kl: bool = False
+    """ℓ̃ of κ̃ includes joint.kl_weight · KL(q_m ‖ p) / N per transition (the authors' code)"""
+    standardize_inputs: bool = True
+    """standardise û's inputs by the offline data's mean and std (false: raw, the authors')"""
 
     def __post_init__(self) -> None:
         check_field(self, "c", self.c >= 0, ">= 0")
         check_field(self, "state_bound_factor", self.state_bound_factor > 0, "> 0")
+        modes = ("set", "add")
+        check_field(self, "divergence_mode", self.divergence_mode in modes, f"one of {modes}")
 
 
 @dataclass
@@ -129,12 +140,24 @@ class RatioConfig:
     clamp: tuple[float, float] = (1e-8, 1e8)
     """output range of ŵ"""
     oversample: int = 4
-    """sub-envs per task when collecting simulated data (oversample × horizon > 3N kept N)"""
+    """window scheme: sub-envs per task (oversample × horizon > 3N kept N); episodes scheme:
+    whole episodes until > oversample × N samples, N kept"""
     fit: FitConfig = field(default_factory=FitConfig)
     """optimisation of ŵ"""
+    occupancy_scheme: str = "window"
+    """simulated data: window (one horizon-long window per sub-env, restarts included) or
+    episodes (restarted episodes cut at the horizon, the authors' code)"""
+    occupancy_envs: int | None = None
+    """sub-envs per task of the episodes scheme (None: oversample)"""
+    standardize_inputs: bool = True
+    """standardise ŵ's inputs by the offline data's mean and std (false: raw, the authors')"""
 
     def __post_init__(self) -> None:
         check_field(self, "oversample", self.oversample >= 1, ">= 1")
+        schemes = ("window", "episodes")
+        check_field(self, "occupancy_scheme", self.occupancy_scheme in schemes, f"one of {schemes}")
+        if self.occupancy_envs is not None:
+            check_field(self, "occupancy_envs", self.occupancy_envs >= 1, ">= 1 or None")
         check_field(
             self,
             "clamp",
@@ -157,9 +180,13 @@ class JointConfig:
     """ν, the weight of KL(q ‖ p)"""
     warm_start_policy: bool = True
     """start each planning phase from the previous policy"""
+    iw_vae_keep: str | None = None
+    """best or last: which epoch the importance-weighted VAE fits keep (None: vae_fit.keep)"""
 
     def __post_init__(self) -> None:
         check_field(self, "outer_iterations", self.outer_iterations >= 1, ">= 1")
+        keeps = (None, "best", "last")
+        check_field(self, "iw_vae_keep", self.iw_vae_keep in keeps, f"one of {keeps}")
         check_field(self, "iw_iterations", self.iw_iterations >= 1, ">= 1")
         check_field(self, "alpha", 0 <= self.alpha <= 1, "in [0, 1]")
         check_field(self, "kl_weight", self.kl_weight >= 0, ">= 0")
