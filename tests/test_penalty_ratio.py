@@ -55,13 +55,13 @@ def test_h_min_and_model_loss_on_hand_computed_values():
     weight = torch.tensor([[0.0, 0.0], [0.0, 2.0]])  # all mass on the last transition
     weighted = model_nll(model, data, z, torch.full((2, 1), -20.0), weight=weight)
     assert float(weighted) == pytest.approx(float(expected[1, 1]), rel=1e-5)
-    # with the KL/N term: KL(N(μ, e^-20) ‖ N(0, 1)) = ½(e^-20 + μ² − 1 + 20) per task, over N = 2
+    # with the KL term: KL(N(μ, e^-20) ‖ N(0, 1)) = ½(e^-20 + μ² − 1 + 20) per task; N = 2
     loc, log_var = torch.tensor([[0.0], [2.0]]), torch.full((2, 1), -20.0)
     kl = 0.5 * (math.exp(-20.0) + loc.squeeze(-1).square() - 1.0 + 20.0)
-    with_kl = model_nll(model, data, loc, log_var, kl_weight=1.0)
+    with_kl = model_nll(model, data, loc, log_var, kl_weight=1.0 / 2)  # ν / N, the authors'
     assert float(with_kl) == pytest.approx(float(expected.mean() + kl.mean() / 2), rel=1e-5)
     with_kl = model_nll(model, data, loc, log_var, weight=weight, kl_weight=0.5)
-    assert float(with_kl) == pytest.approx(float(expected[1, 1] + 0.5 * kl[1] / 2), rel=1e-5)
+    assert float(with_kl) == pytest.approx(float(expected[1, 1] + 0.5 * kl[1]), rel=1e-5)
     with pytest.raises(ValueError, match="kl_weight=-1"):
         model_nll(model, data, loc, log_var, kl_weight=-1.0)
 

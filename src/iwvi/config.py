@@ -119,8 +119,9 @@ class PenaltyConfig:
     to its penalised reward (the authors' code)"""
     shift_by_h_min: bool = False
     """pay r − κ̃(û − h̃_min) (the authors' code) instead of r − κ̃û"""
-    model_loss_kl: bool = False
-    """ℓ̃ of κ̃ includes joint.kl_weight · KL(q_m ‖ p) / N per transition (the authors' code)"""
+    model_loss_kl: str = "none"
+    """KL term of ℓ̃ (for κ̃), per transition: none, kl_over_n (ν·KL(q_m ‖ p)/N, the authors'
+    code) or kl (ν·KL, the paper's L of eq. 6); ν = joint.kl_weight"""
     standardize_inputs: bool = True
     """standardise û's inputs by the offline data's mean and std (false: raw, the authors')"""
 
@@ -129,6 +130,8 @@ class PenaltyConfig:
         check_field(self, "state_bound_factor", self.state_bound_factor > 0, "> 0")
         modes = ("set", "add")
         check_field(self, "divergence_mode", self.divergence_mode in modes, f"one of {modes}")
+        kls = ("none", "kl_over_n", "kl")
+        check_field(self, "model_loss_kl", self.model_loss_kl in kls, f"one of {kls}")
 
 
 @dataclass

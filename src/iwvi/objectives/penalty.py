@@ -50,23 +50,24 @@ def model_nll(
     kl_weight: float = 0.0,
 ) -> torch.Tensor:
     """ℓ̃: the per-transition model loss ``E_{z~q_m}[Σ w · ℓ / Σ w]`` (eqs. 6, 13), with
-    ``ℓ_{m,n} = −log P̂(Δs_{m,n} | s, a, z) + kl_weight · KL(q_m ‖ N(0, I)) / N``.
+    ``ℓ_{m,n} = −log P̂(Δs_{m,n} | s, a, z) + kl_weight · KL(q_m ‖ N(0, I))``.
 
     ``weight`` ``[M, N]`` is the importance weight (``ŵ``, α = 1, in the joint iterations),
     self-normalised so that ℓ̃ is a weighted mean of per-transition losses and therefore never
     below h̃_min (an estimated ŵ need not average to 1 on the offline data); unweighted, it is
     the plain mean. The expectation over ``z`` uses ``num_samples`` draws from a seeded
-    generator. ``kl_weight = 0`` (the default) leaves the KL out; ``kl_weight = ν`` spreads
-    each task's ``ν·KL`` of the (weighted) ELBO over its ``N`` transitions (the authors' ℓ̃).
+    generator. ``kl_weight = 0`` (the default) leaves the KL out; ``ν / N`` spreads each
+    task's ``ν·KL`` of the (sum-form) ELBO over its ``N`` transitions (the authors' ℓ̃);
+    ``ν`` puts it on every transition (the paper's ``L``, eq. 6).
 
     Example:
         >>> from iwvi.data import collect_offline_dataset
         >>> from iwvi.tasks import ViscousPendulum
         >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=2, num_transitions=4)
         >>> model, loc, log_var = BAMDPModel(2, 1), torch.ones(2, 1), torch.zeros(2, 1)
-        >>> gap = model_nll(model, data, loc, log_var, kl_weight=1.0) - model_nll(
+        >>> gap = model_nll(model, data, loc, log_var, kl_weight=0.25) - model_nll(
         ...     model, data, loc, log_var)
-        >>> round(float(gap), 4)  # KL(N(1, 1) ‖ N(0, 1)) / 4
+        >>> round(float(gap), 4)  # KL(N(1, 1) ‖ N(0, 1)) / N, N = 4
         0.125
     """
     if kl_weight < 0:
@@ -75,8 +76,7 @@ def model_nll(
     total = torch.zeros((), device=task_loc.device)
     kl = None
     if kl_weight != 0.0:
-        per_task = gaussian_kl_to_standard(task_loc, task_log_var)  # [M]
-        kl = (kl_weight / data.batch_size[1]) * per_task.unsqueeze(-1)
+        kl = kl_weight * gaussian_kl_to_standard(task_loc, task_log_var).unsqueeze(-1)  # [M, 1]
     for _ in range(num_samples):
         noise = torch.randn(task_loc.shape, generator=generator, device=task_loc.device)
         nll = transition_nll(model, data, task_loc + noise * (0.5 * task_log_var).exp())
