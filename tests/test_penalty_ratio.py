@@ -55,6 +55,15 @@ def test_h_min_and_model_loss_on_hand_computed_values():
     weight = torch.tensor([[0.0, 0.0], [0.0, 2.0]])  # all mass on the last transition
     weighted = model_nll(model, data, z, torch.full((2, 1), -20.0), weight=weight)
     assert float(weighted) == pytest.approx(float(expected[1, 1]), rel=1e-5)
+    # with the KL term: KL(N(μ, e^-20) ‖ N(0, 1)) = ½(e^-20 + μ² − 1 + 20) per task; N = 2
+    loc, log_var = torch.tensor([[0.0], [2.0]]), torch.full((2, 1), -20.0)
+    kl = 0.5 * (math.exp(-20.0) + loc.squeeze(-1).square() - 1.0 + 20.0)
+    with_kl = model_nll(model, data, loc, log_var, kl_weight=1.0 / 2)  # ν / N, the authors'
+    assert float(with_kl) == pytest.approx(float(expected.mean() + kl.mean() / 2), rel=1e-5)
+    with_kl = model_nll(model, data, loc, log_var, weight=weight, kl_weight=0.5)
+    assert float(with_kl) == pytest.approx(float(expected[1, 1] + 0.5 * kl[1]), rel=1e-5)
+    with pytest.raises(ValueError, match="kl_weight=-1"):
+        model_nll(model, data, loc, log_var, kl_weight=-1.0)
 
 
 def test_penalty_model_learns_the_negative_log_likelihood():
@@ -127,3 +136,68 @@ def test_ratio_output_is_clamped_and_positive():
         batch_size=[3],
     )
     assert (ratio(td)["ratio"] == 10.0).all()
+
+
+def _penalised_rollout(**kwargs):
+    """Seeded 20-step rollout of a small simulation env with the constant penalty 3."""
+    from tensordict.nn import TensorDictModule
+
+    from iwvi.envs import SimulationBAMDPEnv
+    from iwvi.models.belief import GridBelief
+
+    torch.manual_seed(0)
+    model = BAMDPModel(2, 1)
+    belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=4)
+    penalty = TensorDictModule(
+        lambda s: torch.full_like(s[..., :1], 3.0), ["observation"], ["penalty"]
+    )
+    env = SimulationBAMDPEnv(
+        ViscousPendulum(),
+        model,
+        torch.zeros(3, 1),
+        torch.zeros(3, 1),
+        belief,
+        batch_size=[32],
+        state_bound=torch.tensor([4.0, 6.0]),
+        penalty=penalty,
+        penalty_coef=0.5,
+        **kwargs,
+    )
+    env.set_seed(0)
+    torch.manual_seed(1)
+    return env.rollout(20, break_when_any_done=False)
+
+
+def test_penalty_shift_and_divergence_modes_of_the_simulated_reward():
+    plain = _penalised_rollout()
+    shifted = _penalised_rollout(penalty_shift=1.0, divergence_mode="add")
+    assert (plain["observation"] == shifted["observation"]).all()  # same trajectories
+    diverged = plain["next", "terminated"].squeeze(-1)
+    assert diverged.any() and (~diverged).any()
+    reward = ViscousPendulum().reward(plain["observation"], plain["action"])
+    r_plain, r_shifted = plain["next", "reward"].squeeze(-1), shifted["next", "reward"].squeeze(-1)
+    torch.testing.assert_close(r_plain[~diverged], reward[~diverged] - 0.5 * 3.0)
+    torch.testing.assert_close(r_shifted[~diverged], reward[~diverged] - 0.5 * (3.0 - 1.0))
+    assert (r_plain[diverged] == -200.0).all()  # "set": the reward of a diverging step
+    torch.testing.assert_close(r_shifted[diverged], reward[diverged] - 0.5 * 2.0 - 200.0)
+    with pytest.raises(ValueError, match="divergence_mode='subtract'"):
+        _penalised_rollout(divergence_mode="subtract")
+
+
+@pytest.mark.parametrize("make", [DensityRatioModel, PenaltyModel])
+def test_raw_input_option_skips_the_standardisation(make):
+    keys, dims = ("observation", "action", "z", "task_loc", "task_log_var"), (2, 1, 1, 1, 1)
+    td = TensorDict(
+        {k: 5 + 3 * torch.randn(6, d) for k, d in zip(keys, dims, strict=True)}, batch_size=[6]
+    )
+    torch.manual_seed(0)
+    standard = make(2, 1, 1)
+    torch.manual_seed(0)
+    raw = make(2, 1, 1, standardize_inputs=False)
+    before = standard(td.clone())[standard.out_keys[0]]
+    x = torch.cat([td[k] for k in raw.in_keys], -1)
+    standard.net.fit_input_norm(x)
+    raw.net.fit_input_norm(x)  # no-op
+    torch.testing.assert_close(raw(td.clone())[raw.out_keys[0]], before)  # same init, raw inputs
+    assert not torch.allclose(standard(td.clone())[standard.out_keys[0]], before)
+    assert not any("input_norm" in k for k in raw.state_dict())

@@ -32,6 +32,10 @@ __all__ = [
 ]
 
 
+FIT_KEEP = ("best", "last")
+"""Which epoch's parameters an early-stopped fit returns."""
+
+
 @dataclass
 class FitConfig:
     """Optimisation settings of one early-stopped fit (defaults: SPEC §3, §5, §7)."""
@@ -49,6 +53,9 @@ class FitConfig:
     score_initial: bool = True
     """score the model as it comes in as epoch 0, so a warm start that no epoch improves on
     is kept (off: the best of epochs 1, 2, ... is restored even when all are worse)"""
+    keep: str = "best"
+    """best: restore the best-scoring epoch's parameters; last: keep the final epoch's (the
+    authors' code); early stopping decides when to stop either way"""
 
     def __post_init__(self) -> None:
         for name in ("lr", "patience", "max_epochs"):
@@ -56,6 +63,7 @@ class FitConfig:
         if self.tasks_per_step is not None:
             check_field(self, "tasks_per_step", self.tasks_per_step >= 1, ">= 1 or None")
         check_field(self, "min_delta", self.min_delta >= 0, ">= 0")
+        check_field(self, "keep", self.keep in FIT_KEEP, f"one of {FIT_KEEP}")
 
 
 VAMP_FIT = FitConfig(lr=1e-2, patience=50, max_epochs=1000, tasks_per_step=None)
@@ -144,10 +152,24 @@ class PenaltyConfig:
     """simulated states are bounded by this factor × the largest offline |s|"""
     fit: FitConfig = field(default_factory=FitConfig)
     """optimisation of û"""
+    divergence_mode: str = "set"
+    """set: a diverging step's reward is divergence_reward; add: divergence_reward is added
+    to its penalised reward (the authors' code)"""
+    shift_by_h_min: bool = False
+    """pay r − κ̃(û − h̃_min) (the authors' code) instead of r − κ̃û"""
+    model_loss_kl: str = "none"
+    """KL term of ℓ̃ (for κ̃), per transition: none, kl_over_n (ν·KL(q_m ‖ p)/N, the authors'
+    code) or kl (ν·KL, the paper's L of eq. 6); ν = joint.kl_weight"""
+    standardize_inputs: bool = True
+    """standardise û's inputs by the offline data's mean and std (false: raw, the authors')"""
 
     def __post_init__(self) -> None:
         check_field(self, "c", self.c >= 0, ">= 0")
         check_field(self, "state_bound_factor", self.state_bound_factor > 0, "> 0")
+        modes = ("set", "add")
+        check_field(self, "divergence_mode", self.divergence_mode in modes, f"one of {modes}")
+        kls = ("none", "kl_over_n", "kl")
+        check_field(self, "model_loss_kl", self.model_loss_kl in kls, f"one of {kls}")
 
 
 @dataclass
@@ -159,12 +181,24 @@ class RatioConfig:
     clamp: tuple[float, float] = (1e-8, 1e8)
     """output range of ŵ"""
     oversample: int = 4
-    """sub-envs per task when collecting simulated data (oversample × horizon > 3N kept N)"""
+    """window scheme: sub-envs per task (oversample × horizon > 3N kept N); episodes scheme:
+    whole episodes until > oversample × N samples, N kept"""
     fit: FitConfig = field(default_factory=FitConfig)
     """optimisation of ŵ"""
+    occupancy_scheme: str = "window"
+    """simulated data: window (one horizon-long window per sub-env, restarts included) or
+    episodes (restarted episodes cut at the horizon, the authors' code)"""
+    occupancy_envs: int | None = None
+    """sub-envs per task of the episodes scheme (None: oversample)"""
+    standardize_inputs: bool = True
+    """standardise ŵ's inputs by the offline data's mean and std (false: raw, the authors')"""
 
     def __post_init__(self) -> None:
         check_field(self, "oversample", self.oversample >= 1, ">= 1")
+        schemes = ("window", "episodes")
+        check_field(self, "occupancy_scheme", self.occupancy_scheme in schemes, f"one of {schemes}")
+        if self.occupancy_envs is not None:
+            check_field(self, "occupancy_envs", self.occupancy_envs >= 1, ">= 1 or None")
         check_field(
             self,
             "clamp",
@@ -190,9 +224,13 @@ class JointConfig:
     final_ratio_refit: bool = False
     """after the last weighted VAE round, refit ŵ once more with the final model, so the
     iteration's κ̃ uses weights of the model it penalises (the authors' code)"""
+    iw_vae_keep: str | None = None
+    """best or last: which epoch the importance-weighted VAE fits keep (None: vae_fit.keep)"""
 
     def __post_init__(self) -> None:
         check_field(self, "outer_iterations", self.outer_iterations >= 1, ">= 1")
+        keeps = (None, "best", "last")
+        check_field(self, "iw_vae_keep", self.iw_vae_keep in keeps, f"one of {keeps}")
         check_field(self, "iw_iterations", self.iw_iterations >= 1, ">= 1")
         check_field(self, "alpha", 0 <= self.alpha <= 1, "in [0, 1]")
         check_field(self, "kl_weight", self.kl_weight >= 0, ">= 0")

@@ -50,7 +50,11 @@ def make_model(config: RunConfig, family: TaskFamily) -> BAMDPModel:
 def make_penalty(config: RunConfig, family: TaskFamily) -> PenaltyModel:
     """û of ``config.penalty``."""
     return PenaltyModel(
-        family.state_dim, family.action_dim, config.model.z_dim, config.penalty.hidden
+        family.state_dim,
+        family.action_dim,
+        config.model.z_dim,
+        config.penalty.hidden,
+        standardize_inputs=config.penalty.standardize_inputs,
     )
 
 
@@ -62,6 +66,7 @@ def make_ratio(config: RunConfig, family: TaskFamily) -> DensityRatioModel:
         config.model.z_dim,
         config.ratio.hidden,
         tuple(config.ratio.clamp),
+        standardize_inputs=config.ratio.standardize_inputs,
     )
 
 
@@ -173,6 +178,8 @@ class RunContext:
             penalty=state.penalty if penalised else None,
             penalty_coef=state.kappa if penalised else 0.0,
             divergence_reward=self.config.penalty.divergence_reward,
+            divergence_mode=self.config.penalty.divergence_mode,
+            penalty_shift=state.h_min if self.config.penalty.shift_by_h_min else 0.0,
             device=self.device,
         )
 

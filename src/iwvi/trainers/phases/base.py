@@ -60,6 +60,8 @@ def record_fit(state: RunState, name: str, result: FitResult) -> None:
     """Writes an early-stopped fit's summary and learning curve into ``state.results``."""
     state.phase_record(name).update(
         best_epoch=result.best_epoch,
+        kept_epoch=result.kept_epoch,
+        kept_valid_loss=result.kept_valid_loss,
         epochs=result.epochs,
         best_valid_loss=result.best_valid_loss,
         initial_valid_loss=result.initial_valid_loss,
@@ -76,11 +78,19 @@ def encode_tasks(state: RunState) -> None:
 
 
 def update_kappa(state: RunState, context: RunContext, name: str) -> None:
-    """Writes κ̃ from the (importance-weighted, α = 1) per-transition model loss and h̃_min."""
-    loss = model_nll(
-        state.model, state.data, state.task_loc, state.task_log_var, weight=state.ratio_weight
-    )
+    """Writes κ̃ from the (importance-weighted, α = 1) per-transition model loss ℓ̃ and h̃_min;
+    ``penalty.model_loss_kl`` says how much of KL(q_m ‖ p) ℓ̃ carries per transition."""
     config = context.config
+    nu, num_transitions = config.joint.kl_weight, state.data.batch_size[1]
+    kl_weight = {"none": 0.0, "kl_over_n": nu / num_transitions, "kl": nu}
+    loss = model_nll(
+        state.model,
+        state.data,
+        state.task_loc,
+        state.task_log_var,
+        weight=state.ratio_weight,
+        kl_weight=kl_weight[config.penalty.model_loss_kl],
+    )
     state.kappa = kappa(loss, state.h_min, config.penalty.c, config.sac.gamma)
     context.log_scalar(name, state.kappa, state.completed)
     context.log_scalar(f"{name}_model_loss", float(loss), state.completed)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -46,7 +47,9 @@ class FitModel(Phase):
     def run(self, state: RunState, context: RunContext) -> RunState:
         config = context.config
         train, valid = state.train_data, state.valid_data
+        fit = config.vae_fit
         if self.weighted:
+            fit = dataclasses.replace(fit, keep=config.joint.iw_vae_keep or fit.keep)
             weight = ratio_on_offline(state).pow(config.joint.alpha)
             nv = state.num_validation
             train = train.clone(False).set("weight", weight[nv:])
@@ -55,7 +58,7 @@ class FitModel(Phase):
             state.model,
             train,
             valid,
-            config.vae_fit,
+            fit,
             config.joint.kl_weight,
             logger=context.logger,
             progress=config.progress,
@@ -102,15 +105,17 @@ class FitRatio(Phase):
             oversample=config.ratio.oversample,
             state_bound=state.state_bound,
             seed=int(torch.randint(2**31 - 1, ())),
+            scheme=config.ratio.occupancy_scheme,
+            envs_per_task=config.ratio.occupancy_envs,
         )
         pairs = TensorDict(
             offline=ratio_inputs(state, state.data),
             simulated=simulated.select("observation", "action", "z", "task_loc"),
             batch_size=state.data.batch_size[:1],
         )
-        norm = state.ratio.net.input_norm
-        if not norm.fitted:
-            norm.fit(torch.cat([pairs["offline", key] for key in state.ratio.in_keys], -1))
+        net = state.ratio.net
+        if not net.input_norm_fitted:
+            net.fit_input_norm(torch.cat([pairs["offline", k] for k in state.ratio.in_keys], -1))
         nv = state.num_validation
         fitter = EarlyStoppedFitter(
             state.ratio,

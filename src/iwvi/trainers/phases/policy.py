@@ -54,11 +54,11 @@ class FitPenaltyAndPrior(Phase):
         data = state.data.clone(False)
         data["task_loc"] = state.task_loc.unsqueeze(1).expand(*data.batch_size, -1)
         data["task_log_var"] = state.task_log_var.unsqueeze(1).expand(*data.batch_size, -1)
-        norm = state.penalty.net.input_norm
-        if not norm.fitted:
+        net = state.penalty.net
+        if not net.input_norm_fitted:
             inputs = data.select("observation", "action", "task_loc", "task_log_var")
             inputs["z"] = data["task_loc"]
-            norm.fit(torch.cat([inputs[key] for key in state.penalty.in_keys], -1))
+            net.fit_input_norm(torch.cat([inputs[key] for key in state.penalty.in_keys], -1))
         state.model.requires_grad_(False)
         try:
             fitter = EarlyStoppedFitter(
