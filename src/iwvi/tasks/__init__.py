@@ -1,31 +1,54 @@
 """Task families (real BAMDPs) as batched torch dynamics, TorchRL and gymnasium envs.
 
+Importing :mod:`iwvi` (or this package) registers the gymnasium ids.
+
 Example:
     >>> import gymnasium as gym
-    >>> import iwvi.tasks
+    >>> import iwvi
     >>> env = gym.make("iwvi/ViscousPendulum-v0")
     >>> env.observation_space.shape
     (2,)
 """
 
-from iwvi.tasks.base import TaskFamily, UniformBox
+from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.cartpole import CartpoleSwingUp
 from iwvi.tasks.env import TaskFamilyEnv
 from iwvi.tasks.gym import GYM_IDS, TaskFamilyGymEnv, register_gym_envs
+from iwvi.tasks.laws import (
+    DiscreteChoice,
+    IndependentLaws,
+    LogUniform,
+    ParamLaw,
+    RandomSign,
+    UniformBox,
+)
 from iwvi.tasks.pendulum import ViscousPendulum, upright_reward
-from iwvi.tasks.registry import available_families, make_family, register_family
+from iwvi.tasks.registry import (
+    UnknownFamilyError,
+    available_families,
+    family_class,
+    make_family,
+    register_family,
+)
 
 register_gym_envs()
 
 __all__ = [
     "GYM_IDS",
     "CartpoleSwingUp",
+    "DiscreteChoice",
+    "IndependentLaws",
+    "LogUniform",
+    "ParamLaw",
+    "RandomSign",
     "TaskFamily",
     "TaskFamilyEnv",
     "TaskFamilyGymEnv",
     "UniformBox",
+    "UnknownFamilyError",
     "ViscousPendulum",
     "available_families",
+    "family_class",
     "make_family",
     "register_family",
     "register_gym_envs",

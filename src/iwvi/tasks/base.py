@@ -12,76 +12,9 @@ from collections.abc import Sequence
 
 import torch
 
+from iwvi.tasks.laws import ParamLaw, UniformBox
+
 __all__ = ["TaskFamily", "UniformBox"]
-
-
-class UniformBox:
-    """A box ``[low, high]`` per dimension, sampled uniformly.
-
-    Args:
-        low: lower bounds, one per dimension.
-        high: upper bounds, one per dimension (``high >= low``).
-        names: optional names of the dimensions, used in error messages.
-
-    Example:
-        >>> box = UniformBox([0.0, -1.0], [0.3, 1.0])
-        >>> box.sample((5,)).shape
-        torch.Size([5, 2])
-    """
-
-    def __init__(
-        self,
-        low: Sequence[float],
-        high: Sequence[float],
-        names: Sequence[str] | None = None,
-    ) -> None:
-        self.low = torch.as_tensor(low, dtype=torch.float32).reshape(-1)
-        self.high = torch.as_tensor(high, dtype=torch.float32).reshape(-1)
-        names = list(names) if names is not None else [f"dim{i}" for i in range(len(self.low))]
-        if self.low.shape != self.high.shape or len(names) != self.low.numel():
-            raise ValueError(
-                f"UniformBox: low {tuple(self.low.shape)}, high {tuple(self.high.shape)} and "
-                f"names ({len(names)}) must have the same length"
-            )
-        for name, lo, hi in zip(names, self.low.tolist(), self.high.tolist(), strict=True):
-            if not hi >= lo:
-                raise ValueError(
-                    f"UniformBox: range of {name!r} is [{lo}, {hi}]; expected low <= high"
-                )
-        self.names = names
-
-    @property
-    def dim(self) -> int:
-        return self.low.numel()
-
-    def sample(
-        self,
-        batch_shape: Sequence[int],
-        generator: torch.Generator | None = None,
-        device: torch.device | str | None = None,
-    ) -> torch.Tensor:
-        u = torch.rand(
-            (*batch_shape, self.dim), generator=generator, device=_gen_device(generator, device)
-        )
-        low, high = self.low.to(u.device), self.high.to(u.device)
-        return low + (high - low) * u
-
-    def contains(self, x: torch.Tensor) -> torch.Tensor:
-        low, high = self.low.to(x.device), self.high.to(x.device)
-        return ((x >= low) & (x <= high)).all(-1)
-
-    def __repr__(self) -> str:
-        ranges = ", ".join(
-            f"{n}=[{lo:g}, {hi:g}]"
-            for n, lo, hi in zip(self.names, self.low.tolist(), self.high.tolist(), strict=True)
-        )
-        return f"UniformBox({ranges})"
-
-
-def _gen_device(generator: torch.Generator | None, device) -> torch.device:
-    if generator is not None:
-        return generator.device
-    return torch.device(device) if device is not None else torch.device("cpu")
 
 
 class TaskFamily(abc.ABC):
@@ -97,6 +30,9 @@ class TaskFamily(abc.ABC):
         angle_dims: state dims that are angles (never wrapped in the state; a model may see
             them as ``(sin, cos)``, ``ModelConfig.angle_features``).
         horizon: episode length in steps.
+        params: the law of the task parameters, any :class:`~iwvi.tasks.laws.ParamLaw`
+            (a box, a log-uniform range, a discrete set, random signs, or several side by
+            side); :meth:`sample_params` draws from it and ``repr`` shows it.
     """
 
     name: str
@@ -106,14 +42,17 @@ class TaskFamily(abc.ABC):
     angle_dims: tuple[int, ...] = ()
     horizon: int = 200
 
-    def __init__(
-        self, action_low: Sequence[float], action_high: Sequence[float], params: UniformBox
-    ):
+    def __init__(self, action_low: Sequence[float], action_high: Sequence[float], params: ParamLaw):
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
         self.action_high = torch.as_tensor(action_high, dtype=torch.float32)
+        if not isinstance(params, ParamLaw):
+            raise TypeError(
+                f"{type(self).__name__}: params={params!r}; expected a ParamLaw of "
+                "iwvi.tasks.laws (UniformBox, LogUniform, DiscreteChoice, RandomSign, ...)"
+            )
         if params.dim != len(self.param_names):
             raise ValueError(
-                f"{type(self).__name__}: parameter box has {params.dim} dims, "
+                f"{type(self).__name__}: parameter law has {params.dim} dims, "
                 f"expected {len(self.param_names)} ({', '.join(self.param_names)})"
             )
         self.params = params

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 
 import torch
 
-from iwvi.tasks.base import TaskFamily, UniformBox
+from iwvi.tasks.base import TaskFamily
+from iwvi.tasks.laws import UniformBox
 from iwvi.tasks.pendulum import upright_reward
 
 __all__ = ["CartpoleSwingUp"]

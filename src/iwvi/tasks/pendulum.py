@@ -7,7 +7,8 @@ from collections.abc import Sequence
 
 import torch
 
-from iwvi.tasks.base import TaskFamily, UniformBox
+from iwvi.tasks.base import TaskFamily
+from iwvi.tasks.laws import UniformBox
 
 __all__ = ["ViscousPendulum", "upright_reward"]
 

@@ -1,4 +1,9 @@
-"""Name → task-family registry, so configs and recipes can say ``task=pendulum``."""
+"""Name → task-family registry, so configs and recipes can say ``task=pendulum``.
+
+A family is found, in this order, as a name registered with :func:`register_family`, an
+import path ``"module:Class"`` (see :mod:`iwvi.tasks.resolve`), or the name of an entry
+point of the group ``iwvi.task_families`` of an installed package.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +12,15 @@ from typing import Any
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.cartpole import CartpoleSwingUp
 from iwvi.tasks.pendulum import ViscousPendulum
+from iwvi.tasks.resolve import UnknownFamilyError, entry_point_families, load_family_class
 
-__all__ = ["available_families", "make_family", "register_family"]
+__all__ = [
+    "UnknownFamilyError",
+    "available_families",
+    "family_class",
+    "make_family",
+    "register_family",
+]
 
 _FAMILIES: dict[str, type[TaskFamily]] = {
     "pendulum": ViscousPendulum,
@@ -42,27 +54,62 @@ def register_family(name: str, family_cls: type[TaskFamily]) -> None:
 
 
 def available_families() -> list[str]:
-    return sorted(_FAMILIES)
+    """Registered names and installed entry points (``iwvi.task_families``), sorted.
+
+    Example:
+        >>> {"cartpole", "pendulum"} <= set(available_families())
+        True
+    """
+    return sorted(set(_FAMILIES) | set(entry_point_families()))
+
+
+def family_class(name: str) -> type[TaskFamily]:
+    """The class a family name or an import path ``"module:Class"`` stands for.
+
+    Raises:
+        UnknownFamilyError: (a ``ValueError``) naming what was given and what is available.
+
+    Example:
+        >>> family_class("iwvi.tasks.pendulum:ViscousPendulum").__name__
+        'ViscousPendulum'
+    """
+    if name in _FAMILIES:
+        return _FAMILIES[name]
+    if ":" in name:
+        return load_family_class(name, available_families())
+    entry_points = entry_point_families()
+    if name in entry_points:
+        family_cls = load_family_class(entry_points[name], available_families())
+        register_family(name, family_cls)
+        return family_cls
+    raise UnknownFamilyError(
+        f"task={name!r} is unknown; expected one of {available_families()} (registered with "
+        "iwvi.tasks.register_family or installed under the entry-point group "
+        "'iwvi.task_families') or an import path 'module:Class'"
+    )
 
 
 def make_family(name: str, variant: str = "paper", **overrides: Any) -> TaskFamily:
     """Builds a task family by name.
 
     Args:
-        name: a registered family (``"pendulum"``, ``"cartpole"`` or one of yours).
+        name: a registered family (``"pendulum"``, ``"cartpole"`` or one of yours), an
+            import path ``"my_module:MyFamily"`` (a module of the working directory or of
+            ``PYTHONPATH``), or an installed entry point of ``iwvi.task_families``.
         variant: ``"paper"`` (the paper's appendix) or ``"ref"`` (the authors' code).
         **overrides: constructor arguments that replace the variant's values.
 
     Example:
         >>> make_family("cartpole", variant="ref").params
         UniformBox(pole_mass=[0.05, 0.3], pole_length=[0.3, 0.4])
+        >>> make_family("iwvi.tasks.pendulum:ViscousPendulum", viscosity_range=(0, 1)).params
+        UniformBox(viscosity=[0, 1])
     """
-    if name not in _FAMILIES:
-        raise ValueError(f"task={name!r} is unknown; expected one of {available_families()}")
-    variants = _VARIANTS[name]
+    family_cls = family_class(name)
+    variants = _VARIANTS.get(name, {"paper": {}})
     if variant not in variants:
         raise ValueError(
             f"variant={variant!r} for task {name!r}; expected one of {sorted(variants)}"
         )
     kwargs = {**variants[variant], **overrides}
-    return _FAMILIES[name](**kwargs)
+    return family_cls(**kwargs)
