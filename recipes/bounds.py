@@ -19,14 +19,15 @@ import torch
 from omegaconf import DictConfig
 
 from common import to_run_config
-from iwvi.config import eval_kwargs
+from iwvi.config import eval_kwargs, task_family
 from iwvi.evaluation.bounds import evaluate_bounds
-from iwvi.tasks import make_family
+from task_choice import check_task_choice
 
 
 @hydra.main(config_path="config", config_name="bounds", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(1)
+    check_task_choice()
     config = to_run_config(cfg)
     run_dir = Path(config.run_dir)
     out = run_dir / "bounds.json"
@@ -34,7 +35,7 @@ def main(cfg: DictConfig) -> None:
         raise FileExistsError(f"{out} exists; choose another run_dir or pass overwrite=true")
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    family = make_family(config.task, variant=config.variant)
+    family = task_family(config)
     sac = dataclasses.replace(config.sac, total_transitions=config.bounds.oracle_transitions)
     bounds = evaluate_bounds(
         family,

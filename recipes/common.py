@@ -16,7 +16,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from iwvi.config import RunConfig
+from iwvi.config import RunConfig, task_family
 from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
 from iwvi.evaluation import spearman
 from iwvi.evaluation.figures import (
@@ -25,10 +25,10 @@ from iwvi.evaluation.figures import (
     plot_offline_log_ratio,
     plot_trajectories,
 )
-from iwvi.tasks import make_family
 from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.joint import JointTrainer
-from iwvi.utils import make_logger
+from iwvi.utils import make_logger, summary_scalars
+from task_choice import check_task_choice
 
 ConfigStore.instance().store(name="run_schema", node=RunConfig)
 log = logging.getLogger(__name__)
@@ -157,6 +157,7 @@ def make_run_logger(config: RunConfig, run_dir: Path, cfg: DictConfig):
         f"{config.name}_{config.task}_seed{config.seed}",
         project=config.logger.project,
         mode=config.logger.mode,
+        resume=(run_dir / "checkpoint.pt").exists(),  # a rerun that resumes: the same wandb run
     )
     if logger is not None:
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
@@ -165,7 +166,7 @@ def make_run_logger(config: RunConfig, run_dir: Path, cfg: DictConfig):
 
 def make_data(config: RunConfig, run_dir: Path):
     """The offline dataset: loaded from data.path, from the run directory, or collected."""
-    family = make_family(config.task, variant=config.variant)
+    family = task_family(config)
     if config.data.path:
         data, _ = load_dataset(config.data.path, family)
         return family, data
@@ -290,6 +291,7 @@ def register_kill_switch(trainer: JointTrainer) -> None:
 def run(cfg: DictConfig) -> dict:
     """The whole job of recipes/joint_opt.py and recipes/two_stage.py."""
     torch.set_num_threads(1)
+    check_task_choice()  # a command that removed the task config must not run the pendulum
     # in Hydra's job log: what a launcher's worker process runs with (docs/performance.md)
     log.info(
         "threads: torch %d, OMP_NUM_THREADS=%s, pid %d",
@@ -307,6 +309,8 @@ def run(cfg: DictConfig) -> dict:
     register_figure_hooks(trainer, run_dir, logger)
     register_kill_switch(trainer)
     results = trainer.train()
+    if logger is not None:  # bounds and final returns as the run's summary scalars
+        logger.log_summary(summary_scalars(results))
     summary = {
         k: results[k]
         for k in ("two_stage_return", "joint_return", "paired_difference", "total_seconds")

@@ -30,6 +30,7 @@ __all__ = [
     "RatioConfig",
     "RunConfig",
     "eval_kwargs",
+    "task_family",
 ]
 
 
@@ -233,6 +234,11 @@ class RunConfig:
     """task family name (pendulum, cartpole, or one registered by the user)"""
     variant: str = "paper"
     """paper (the appendix) or ref (the authors' code) settings of the family"""
+    family: str | None = None
+    """your own family (required by task=custom): an import path module:Class of a TaskFamily
+    subclass (a module of the working directory or PYTHONPATH) or a name registered with
+    iwvi.tasks.register_family or installed as an iwvi.task_families entry point; None: the
+    registered family named task"""
     seed: int = 0
     """seeds data collection, every fit, planning and evaluation"""
     device: str = "cpu"
@@ -258,19 +264,55 @@ class RunConfig:
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
     def __post_init__(self) -> None:
-        from iwvi.tasks.registry import available_families, make_family
+        from iwvi.tasks.registry import available_families, family_class
 
         families = available_families()
-        check_field(
-            self,
-            "task",
-            self.task in families,
-            f"one of {families} (or a family registered with iwvi.tasks.register_family)",
-        )
+        if self.task == "custom":
+            check_field(
+                self,
+                "family",
+                self.family is not None,
+                "an import path module:Class of your TaskFamily subclass (task=custom needs "
+                f"family=...) or one of {families}",
+            )
+        if self.family is None:
+            check_field(
+                self,
+                "task",
+                self.task in families,
+                f"one of {families} (or a family registered with iwvi.tasks.register_family), "
+                "or task=custom with family=module:Class",
+            )
+        else:  # the family names the class; task only labels the run (and its directory)
+            try:
+                chosen = family_class(self.family)
+            except ValueError as err:
+                raise ValueError(f"{type(self).__name__}: {err}") from None
+            if self.task in families and family_class(self.task) is not chosen:
+                check_field(
+                    self,
+                    "task",
+                    False,
+                    f"task=custom (or a name of your own) with family={self.family!r}; "
+                    f"{self.task!r} is the registered {family_class(self.task).__name__}",
+                )
         try:  # the variant is checked by the registry; building a family costs nothing
-            make_family(self.task, variant=self.variant)
+            task_family(self)
         except ValueError as err:
             raise ValueError(f"{type(self).__name__}: {err}") from None
+
+
+def task_family(config: RunConfig):
+    """The run's task family: ``config.family`` if set, else the family named ``config.task``.
+
+    Example:
+        >>> task_family(RunConfig(task="cartpole", variant="ref")).params
+        UniformBox(pole_mass=[0.05, 0.3], pole_length=[0.3, 0.4])
+    """
+    from iwvi.tasks.registry import make_family
+
+    spec = config.family if config.family is not None else config.task
+    return make_family(spec, variant=config.variant)
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """Run plumbing: loggers that never stop training."""
 
-from iwvi.utils.logging import SafeLogger, make_logger
+from iwvi.utils.logging import SafeLogger, make_logger, summary_scalars
 
-__all__ = ["SafeLogger", "make_logger"]
+__all__ = ["SafeLogger", "make_logger", "summary_scalars"]
