@@ -22,6 +22,7 @@ nav:
   - Tutorials:
       - Compose the modules in your own TorchRL pipeline: tutorials/torchrl-pipeline.md
       - Bring your own task family and dataset: tutorials/custom-task.md
+      - Run your own family through the main job: tutorials/main-job.md
       - Watch a run on wandb: tutorials/wandb.md
   - Design:
       - Architecture: architecture.md

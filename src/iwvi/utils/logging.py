@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import secrets
+import string
 import warnings
 from pathlib import Path
 
@@ -150,9 +152,8 @@ def _wandb_run_id(path: Path, resume: bool) -> str:
         saved = path.read_text().strip()
         if saved:
             return saved
-    import wandb
-
-    run_id = wandb.util.generate_id()
+    alphabet = string.ascii_lowercase + string.digits  # wandb's own id alphabet
+    run_id = "".join(secrets.choice(alphabet) for _ in range(8))
     path.write_text(run_id + "\n")
     return run_id
 
