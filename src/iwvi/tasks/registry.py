@@ -79,9 +79,7 @@ def family_class(name: str) -> type[TaskFamily]:
         return load_family_class(name, available_families())
     entry_points = entry_point_families()
     if name in entry_points:
-        family_cls = load_family_class(entry_points[name], available_families())
-        register_family(name, family_cls)
-        return family_cls
+        return load_family_class(entry_points[name], available_families())
     raise UnknownFamilyError(
         f"task={name!r} is unknown; expected one of {available_families()} (registered with "
         "iwvi.tasks.register_family or installed under the entry-point group "
