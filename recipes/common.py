@@ -57,6 +57,7 @@ def make_run_logger(config: RunConfig, run_dir: Path, cfg: DictConfig):
         f"{config.name}_{config.task}_seed{config.seed}",
         project=config.logger.project,
         mode=config.logger.mode,
+        resume=(run_dir / "checkpoint.pt").exists(),  # a rerun that resumes: the same wandb run
     )
     if logger is not None:
         logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))

@@ -27,11 +27,14 @@ from iwvi.trainers.hooks import (
 )
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
+from iwvi.utils import summary_scalars
+from task_choice import check_task_choice
 
 
 def run(cfg: DictConfig, program: Callable[[RunConfig], list[Phase]] = programs.joint) -> dict:
     """config → run directory and logger → data → components → phases → trainer.train()."""
     torch.set_num_threads(1)
+    check_task_choice()  # a command that removed the task config must not run the pendulum
     config = to_run_config(cfg)  # typed and checked before any work
     run_dir = prepare_run_dir(config, settings(cfg))  # refuses another config's run
     logger = make_run_logger(config, run_dir, cfg)
@@ -44,6 +47,8 @@ def run(cfg: DictConfig, program: Callable[[RunConfig], list[Phase]] = programs.
     register_figure_hooks(trainer, run_dir / "figures")
     register_hooks_by_path(trainer, config.hooks)  # the user's own ops, by import path
     results = trainer.train()  # resumes after the last checkpointed phase
+    if context.logger is not None:  # bounds and final returns as the run's summary scalars
+        context.logger.log_summary(summary_scalars(results))
     print_summary(results, run_dir)
     return results
 

@@ -17,9 +17,9 @@ from typing import Any
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from iwvi.config import RunConfig
+from iwvi.config import RunConfig, task_family
 from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
-from iwvi.tasks import TaskFamily, make_family
+from iwvi.tasks import TaskFamily
 from iwvi.trainers.checkpoint import ensure_writable_dir
 
 __all__ = [
@@ -125,7 +125,7 @@ def prepare_run_dir(config: RunConfig, settings: dict[str, Any]) -> Path:
 
 def make_offline_data(config: RunConfig, run_dir: Path) -> tuple[TaskFamily, TensorDict]:
     """The offline dataset: loaded from data.path, from the run directory, or collected."""
-    family = make_family(config.task, variant=config.variant)
+    family = task_family(config)
     if config.data.path:
         data, _ = load_dataset(config.data.path, family)
         return family, data
