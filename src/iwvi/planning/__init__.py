@@ -1,4 +1,4 @@
-"""SAC planning with TorchRL pieces: networks, a fused update and the planner.
+"""SAC planning with TorchRL pieces: networks, a fused update, the planner and the objective J.
 
 Example:
     >>> from iwvi.planning import SACConfig, SACPlanner
@@ -9,13 +9,31 @@ Example:
     4
 """
 
-from iwvi.planning.config import SACConfig
+from iwvi.planning.bookkeeping import ObjectiveCheck
+from iwvi.planning.config import WARM_START_MODES, SACConfig
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
-from iwvi.planning.modules import SACModules, action_bounds, make_sac_modules
+from iwvi.planning.modules import (
+    ObservationFeatures,
+    SACModules,
+    action_bounds,
+    make_sac_modules,
+    resolve_angle_dims,
+)
+from iwvi.planning.objective import (
+    ObjectiveEstimate,
+    ObjectiveEstimator,
+    paired_difference,
+    stratified_tasks,
+)
 from iwvi.planning.sac import SACPlanner
 
 __all__ = [
+    "WARM_START_MODES",
     "FusedSACGradients",
+    "ObjectiveCheck",
+    "ObjectiveEstimate",
+    "ObjectiveEstimator",
+    "ObservationFeatures",
     "SACBatch",
     "SACConfig",
     "SACModules",
@@ -23,4 +41,7 @@ __all__ = [
     "action_bounds",
     "make_sac_modules",
     "native_bf16",
+    "paired_difference",
+    "resolve_angle_dims",
+    "stratified_tasks",
 ]

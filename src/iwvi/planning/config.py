@@ -6,7 +6,10 @@ from dataclasses import dataclass
 
 from iwvi.utils.checks import check_field
 
-__all__ = ["SACConfig"]
+__all__ = ["WARM_START_MODES", "SACConfig"]
+
+WARM_START_MODES = ("warm", "warm_optimizer", "cold_critic")
+"""What a warm start copies: the networks; the networks and Adam's state; the actor only."""
 
 
 @dataclass
@@ -62,6 +65,20 @@ class SACConfig:
     """Seeds torch's global RNG (network init, exploration, replay sampling) and the env."""
     log_interval: int = 1_000
     """Transitions between two logging points (one host sync each)."""
+    check_every: int | None = 5_000
+    """Transitions between two checks of the objective J (best-iterate selection), used only
+    when the planner is given an :class:`~iwvi.planning.ObjectiveEstimator`; ``0``/``None``:
+    no checks (the planner returns its last iterate, as before)."""
+    warm_start: str = "warm"
+    """What a warm start (``init_state``, :meth:`SACPlanner.warm_start`) copies: ``"warm"``
+    actor, critics and targets (fresh Adam); ``"warm_optimizer"`` the same and Adam's state
+    (needs a :meth:`SACPlanner.warm_start_state`); ``"cold_critic"`` the actor only (fresh
+    critics and targets)."""
+    angle_features: bool = False
+    """Actor and critics read the angle columns of the observation as ``(sin, cos)`` plus a
+    bounded unwrapped angle (:class:`~iwvi.planning.ObservationFeatures`); off: raw."""
+    angle_turns: float = 2.0
+    """Full turns each way the bounded angle feature resolves (``angle_features`` only)."""
 
     def __post_init__(self) -> None:
         positive = ("actor_lr", "critic_lr", "alpha", "batch_size", "utd_ratio")
@@ -78,6 +95,12 @@ class SACConfig:
         if self.num_envs is not None:
             check_field(self, "num_envs", self.num_envs > 0, "> 0")
         check_field(self, "update", self.update in ("fused", "sacloss"), "'fused' or 'sacloss'")
+        check_field(
+            self, "check_every", self.check_every is None or self.check_every >= 0, ">= 0 or None"
+        )
+        modes = " | ".join(repr(m) for m in WARM_START_MODES)
+        check_field(self, "warm_start", self.warm_start in WARM_START_MODES, modes)
+        check_field(self, "angle_turns", self.angle_turns > 0, "> 0")
 
     @property
     def buffer_capacity(self) -> int:

@@ -7,6 +7,7 @@ builder serves the real task families (``["observation"]``) and the simulation B
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -19,7 +20,15 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
-__all__ = ["SCALE_LB", "SCALE_MAPPING", "SACModules", "action_bounds", "make_sac_modules"]
+__all__ = [
+    "SCALE_LB",
+    "SCALE_MAPPING",
+    "ObservationFeatures",
+    "SACModules",
+    "action_bounds",
+    "make_sac_modules",
+    "resolve_angle_dims",
+]
 
 SCALE_MAPPING = "biased_softplus_1.0"
 """Maps the actor's raw scale output to the Gaussian std: ``softplus(x + b) + 0.01``, 1 at 0."""
@@ -27,13 +36,76 @@ SCALE_LB = 1e-4
 """Lower bound of the actor's Gaussian std."""
 
 
+def _runs(columns: Sequence[int]) -> list[tuple[int, int]]:
+    """Sorted columns as ``[(start, stop), ...]`` runs of consecutive indices."""
+    runs: list[tuple[int, int]] = []
+    for c in columns:
+        if runs and runs[-1][1] == c:
+            runs[-1] = (runs[-1][0], c + 1)
+        else:
+            runs.append((c, c + 1))
+    return runs
+
+
+class ObservationFeatures(nn.Module):
+    """What the actor and critics see of the concatenated observation: the angle columns
+    ``θ`` are replaced by ``(sin θ, cos θ)``, in the layout of the model's
+    :class:`~iwvi.models.nets.AngleFeatures` (other columns, sines, cosines), followed by
+    the bounded unwrapped angle ``clamp(θ / (2π·turns), -1, 1)``.
+
+    The reward needs the unwrapped angle (upright is ``θ = 0``, not ``2π``), so the turn
+    information stays readable, but bounded: beyond ``turns`` full turns every angle looks
+    the same, so a critic cannot extrapolate to the huge angles a spinning policy reaches.
+    The columns are taken by slicing (no index buffers: TorchRL's functional losses would
+    treat buffers as parameters and hand them to Adam and ``SoftUpdate``).
+
+    Args:
+        in_dim: size of the concatenated observation.
+        angle_dims: its angle columns.
+        turns: full turns (each way) the bounded angle resolves.
+
+    Example:
+        >>> feat = ObservationFeatures(3, angle_dims=(0,), turns=2.0)
+        >>> feat(torch.tensor([[math.pi, 1.0, 0.5], [100.0, 1.0, 0.5]])).round(decimals=3)
+        tensor([[ 1.0000,  0.5000,  0.0000, -1.0000,  0.2500],
+                [ 1.0000,  0.5000, -0.5060,  0.8620,  1.0000]])
+        >>> feat.out_dim
+        5
+    """
+
+    def __init__(self, in_dim: int, angle_dims: Sequence[int], turns: float = 2.0) -> None:
+        super().__init__()
+        angles = sorted(set(angle_dims))
+        if not angles or not all(0 <= d < in_dim for d in angles):
+            raise ValueError(f"angle_dims={tuple(angle_dims)}; expected indices in [0, {in_dim})")
+        if turns <= 0:
+            raise ValueError(f"turns={turns}; expected > 0")
+        self.angle_runs = _runs(angles)
+        self.keep_runs = _runs([d for d in range(in_dim) if d not in angles])
+        self.scale = 1.0 / (2 * math.pi * turns)
+        self.out_dim = in_dim + 2 * len(angles)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        theta = torch.cat([x[..., a:b] for a, b in self.angle_runs], -1)
+        kept = [x[..., a:b] for a, b in self.keep_runs]
+        bounded = (theta * self.scale).clamp(-1.0, 1.0)
+        return torch.cat((*kept, theta.sin(), theta.cos(), bounded), -1)
+
+
 class _GaussianHead(nn.Module):
     """An MLP on the concatenated inputs whose output is split into ``(loc, scale)``."""
 
-    def __init__(self, in_features: int, action_dim: int, hidden: Sequence[int]) -> None:
+    def __init__(
+        self,
+        in_features: int,
+        action_dim: int,
+        hidden: Sequence[int],
+        features: ObservationFeatures | None = None,
+    ) -> None:
         super().__init__()
+        self.features = features
         self.mlp = MLP(
-            in_features=in_features,
+            in_features=in_features if features is None else features.out_dim,
             out_features=2 * action_dim,
             num_cells=list(hidden),
             activation_class=nn.ReLU,
@@ -41,7 +113,27 @@ class _GaussianHead(nn.Module):
         self.extractor = NormalParamExtractor(scale_mapping=SCALE_MAPPING, scale_lb=SCALE_LB)
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.extractor(self.mlp(*inputs))
+        if self.features is None:
+            return self.extractor(self.mlp(*inputs))
+        return self.extractor(self.mlp(self.features(torch.cat(inputs, -1))))
+
+
+class _FeatureQValue(nn.Module):
+    """A Q-value MLP on ``(features(observation), action)``."""
+
+    def __init__(self, features: ObservationFeatures, action_dim: int, hidden: Sequence[int]):
+        super().__init__()
+        self.features = features
+        self.mlp = MLP(
+            in_features=features.out_dim + action_dim,
+            out_features=1,
+            num_cells=list(hidden),
+            activation_class=nn.ReLU,
+        )
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        *obs, action = inputs
+        return self.mlp(self.features(torch.cat(obs, -1)), action)
 
 
 class SACModules(NamedTuple):
@@ -49,6 +141,8 @@ class SACModules(NamedTuple):
 
     actor: ProbabilisticActor
     qvalue: ValueOperator
+    features: ObservationFeatures | None = None
+    """The observation features both networks apply first (``None``: the raw observation)."""
 
 
 def action_bounds(action_spec: TensorSpec) -> tuple[torch.Tensor, torch.Tensor]:
@@ -81,6 +175,8 @@ def make_sac_modules(
     obs_keys: Sequence[NestedKey] = ("observation",),
     hidden: Sequence[int] = (256, 256),
     action_key: NestedKey = "action",
+    angle_dims: Sequence[int] = (),
+    angle_turns: float = 2.0,
 ) -> SACModules:
     """Builds the SAC actor (tanh-Gaussian over the action bounds) and one Q-value network.
 
@@ -89,10 +185,14 @@ def make_sac_modules(
         obs_keys: observation entries the networks read, concatenated in this order.
         hidden: hidden layer widths of both MLPs (ReLU).
         action_key: where the action is read and written.
+        angle_dims: columns of the concatenated observation both networks read through
+            :class:`ObservationFeatures` (``()``: the raw observation, the default).
+        angle_turns: the turns the bounded angle feature resolves.
 
     Returns:
-        :class:`SACModules` with ``actor`` (a ``ProbabilisticActor`` writing ``action_key``)
-        and ``qvalue`` (a ``ValueOperator`` writing ``"state_action_value"``).
+        :class:`SACModules` with ``actor`` (a ``ProbabilisticActor`` writing ``action_key``),
+        ``qvalue`` (a ``ValueOperator`` writing ``"state_action_value"``) and ``features``
+        (shared by both, ``None`` without angle dims).
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
@@ -110,8 +210,11 @@ def make_sac_modules(
     action_dim = action_spec.shape[-1]
     low, high = action_bounds(action_spec)
 
+    features = ObservationFeatures(obs_dim, angle_dims, angle_turns) if angle_dims else None
     head = TensorDictModule(
-        _GaussianHead(obs_dim, action_dim, hidden), in_keys=obs_keys, out_keys=["loc", "scale"]
+        _GaussianHead(obs_dim, action_dim, hidden, features),
+        in_keys=obs_keys,
+        out_keys=["loc", "scale"],
     )
     actor = ProbabilisticActor(
         head,
@@ -121,13 +224,42 @@ def make_sac_modules(
         distribution_kwargs={"low": low, "high": high},
         default_interaction_type=ExplorationType.RANDOM,
     )
-    qvalue = ValueOperator(
-        MLP(
+    if features is None:
+        q_net: nn.Module = MLP(
             in_features=obs_dim + action_dim,
             out_features=1,
             num_cells=list(hidden),
             activation_class=nn.ReLU,
-        ),
-        in_keys=[*obs_keys, action_key],
-    )
-    return SACModules(actor, qvalue)
+        )
+    else:
+        q_net = _FeatureQValue(features, action_dim, hidden)
+    qvalue = ValueOperator(q_net, in_keys=[*obs_keys, action_key])
+    return SACModules(actor, qvalue, features)
+
+
+def resolve_angle_dims(
+    env: EnvBase, enabled: bool, angle_dims: Sequence[int] | None = None
+) -> tuple[int, ...]:
+    """The angle columns the SAC networks read as :class:`ObservationFeatures`.
+
+    ``()`` when ``enabled`` is false; else ``angle_dims``, or (``None``) the env's
+    ``family.angle_dims``, which index the first observation key (the state).
+
+    Example:
+        >>> from iwvi.tasks import TaskFamilyEnv, CartpoleSwingUp
+        >>> env = TaskFamilyEnv(CartpoleSwingUp(), [2])
+        >>> resolve_angle_dims(env, True), resolve_angle_dims(env, False)
+        ((2,), ())
+    """
+    if not enabled:
+        if angle_dims:
+            raise ValueError(f"angle_dims={tuple(angle_dims)} needs angle_features=True")
+        return ()
+    if angle_dims is None:
+        family = getattr(env, "family", None)
+        if family is None:
+            raise ValueError("angle_features=True needs angle_dims or an env with a .family")
+        angle_dims = family.angle_dims
+    if not angle_dims:
+        raise ValueError("angle_features=True but there are no angle dims")
+    return tuple(angle_dims)

@@ -9,11 +9,16 @@ simulation's divergence), because both update paths read ``("next", "terminated"
 Two update paths share the networks, the optimiser and ``SoftUpdate``: ``"sacloss"``
 (TorchRL's ``SACLoss`` + autograd, the reference) and ``"fused"`` (the default:
 :class:`~iwvi.planning.fused.FusedSACGradients` + fused Adam, same losses and gradients).
+
+With an :class:`~iwvi.planning.ObjectiveEstimator`, a phase (one :meth:`SACPlanner.train`
+call) checks the objective J of its policy every ``config.check_every`` transitions and at
+its end (a warm-started phase checks its starting policy first) and returns the best checked
+iterate: its networks and Adam state are loaded back (SPEC §9). The checks use their own
+random streams, so the training trajectory is the same with or without them.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -29,14 +34,25 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
-from iwvi.planning.config import SACConfig
+from iwvi.planning.bookkeeping import (
+    IterateSelector,
+    ObjectiveCheck,
+    RunningSums,
+    clone_state,
+    finite,
+    load_adam_state,
+    load_networks,
+)
+from iwvi.planning.config import WARM_START_MODES, SACConfig
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
-from iwvi.planning.modules import make_sac_modules
+from iwvi.planning.modules import make_sac_modules, resolve_angle_dims
+from iwvi.planning.objective import ObjectiveEstimator
 
 __all__ = ["SACPlanner"]
 
 _ACTION = "action"
-_NETWORKS = ("actor_network_params.", "qvalue_network_params.", "target_qvalue_network_params.")
+_ACTOR = "actor_network_params."
+_NETWORKS = (_ACTOR, "qvalue_network_params.", "target_qvalue_network_params.")
 
 
 class SACPlanner:
@@ -47,7 +63,13 @@ class SACPlanner:
         config: hyperparameters; ``config.seed`` seeds torch's global RNG and the env here.
         obs_keys: observation entries the policy and critics read (concatenated).
         logger: optional TorchRL logger for losses, rewards and episode returns.
-        init_state: a :meth:`policy_state` to warm-start the actor and critics from.
+        init_state: a :meth:`policy_state` or :meth:`warm_start_state` to warm-start from
+            (:meth:`warm_start` with ``config.warm_start``).
+        objective: an estimator of J for the best-iterate checks (``None``: no checks).
+        log_prefix: prefix of the logged keys (``"it1/sac"`` logs ``"it1/sac/loss_qvalue"``).
+        angle_dims: angle columns of the concatenated observation for
+            ``config.angle_features``; ``None``: ``env.family.angle_dims`` (which index the
+            first observation key, the state).
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
@@ -67,6 +89,9 @@ class SACPlanner:
         obs_keys: Sequence[NestedKey] = ("observation",),
         logger: Logger | None = None,
         init_state: Mapping[str, Any] | None = None,
+        objective: ObjectiveEstimator | None = None,
+        log_prefix: str = "sac",
+        angle_dims: Sequence[int] | None = None,
     ) -> None:
         config = config if config is not None else SACConfig()
         if env.batch_dims != 1:
@@ -76,6 +101,7 @@ class SACPlanner:
                 f"env.batch_size={list(env.batch_size)} but config.num_envs={config.num_envs}"
             )
         self.env, self.config, self.logger = env, config, logger
+        self.objective, self.log_prefix = objective, log_prefix
         self.obs_keys = list(obs_keys)
         self.num_envs = env.batch_size[0]
         self.device = torch.device(config.device)
@@ -84,7 +110,16 @@ class SACPlanner:
         torch.manual_seed(config.seed)
         env.set_seed(config.seed)
 
-        nets = make_sac_modules(env, self.obs_keys, config.hidden, _ACTION)
+        nets = make_sac_modules(
+            env,
+            self.obs_keys,
+            config.hidden,
+            _ACTION,
+            resolve_angle_dims(env, config.angle_features, angle_dims),
+            config.angle_turns,
+        )
+        self.features = nets.features
+        """The observation features of actor and critics (``None``: the raw observation)."""
         self.loss_module = SACLoss(
             nets.actor.to(self.device),
             nets.qvalue.to(self.device),
@@ -130,8 +165,14 @@ class SACPlanner:
         self.updates = 0
         self._td: TensorDictBase | None = None
         self._episode_return = torch.zeros(self.num_envs, device=self.device)
+        self._warm = False
+        self.checks: list[ObjectiveCheck] = []
+        """The objective checks of the last :meth:`train` call (empty without checks)."""
+        self.kept_check: ObjectiveCheck | None = None
+        """The check of the iterate the last :meth:`train` call returned (``None``: the
+        last iterate, unchecked)."""
         if init_state is not None:
-            self.load_policy_state(init_state)
+            self.warm_start(init_state)
 
     # -- public API ---------------------------------------------------------------------
     @property
@@ -150,12 +191,46 @@ class SACPlanner:
 
     def load_policy_state(self, state: Mapping[str, Any]) -> None:
         """Copies a :meth:`policy_state` into this planner's networks (in place)."""
-        own = self.loss_module.state_dict()
-        expected = {key for key in own if key.startswith(_NETWORKS)}
-        if set(state) != expected:
-            missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
-            raise KeyError(f"policy state mismatch: missing {missing}, unexpected {unexpected}")
-        self.loss_module.load_state_dict({**own, **state})
+        load_networks(self.loss_module, state, _NETWORKS)
+        self._warm = True
+
+    def warm_start_state(self) -> dict[str, Any]:
+        """A copy of the networks (``"policy"``: a :meth:`policy_state`) and of Adam's
+        per-parameter state (``"optimizer"``), for :meth:`warm_start`; tensors, dicts and
+        numbers only (``torch.load(weights_only=True)`` reads it)."""
+        return {
+            "policy": clone_state(self.policy_state()),
+            "optimizer": clone_state(self.optimizer.state_dict()["state"]),
+        }
+
+    def warm_start(self, state: Mapping[str, Any], mode: str | None = None) -> None:
+        """Starts from ``state`` (a :meth:`policy_state` or a :meth:`warm_start_state`).
+
+        Args:
+            state: what to start from.
+            mode: ``"warm"`` (actor, critics, targets), ``"warm_optimizer"`` (the same and
+                Adam's state; needs a :meth:`warm_start_state`) or ``"cold_critic"`` (the
+                actor only); ``None``: ``config.warm_start``.
+        """
+        mode = self.config.warm_start if mode is None else mode
+        full = set(state) == {"policy", "optimizer"}
+        policy = state["policy"] if full else state
+        if mode == "warm":
+            load_networks(self.loss_module, policy, _NETWORKS)
+        elif mode == "cold_critic":
+            actor = {k: v for k, v in policy.items() if k.startswith(_ACTOR)}
+            load_networks(self.loss_module, actor, _ACTOR)
+        elif mode == "warm_optimizer":
+            if not full:
+                raise ValueError(
+                    "warm_start='warm_optimizer' needs a warm_start_state() "
+                    "({'policy', 'optimizer'}); got a policy state without the optimizer"
+                )
+            load_networks(self.loss_module, policy, _NETWORKS)
+            load_adam_state(self.optimizer, state["optimizer"])
+        else:
+            raise ValueError(f"warm_start={mode!r}; expected one of {WARM_START_MODES}")
+        self._warm = True
 
     def state_dict(self) -> dict[str, Any]:
         """Networks, optimisers and counters (the replay buffer is not included)."""
@@ -171,6 +246,7 @@ class SACPlanner:
         self.loss_module.load_state_dict(state["networks"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.transitions, self.updates = int(state["transitions"]), int(state["updates"])
+        self._warm = True
 
     def train(
         self, total_transitions: int | None = None, progress: bool = True
@@ -180,17 +256,27 @@ class SACPlanner:
         Returns:
             ``transitions`` and ``updates`` (totals so far), and the means over this call
             of ``episode_return`` (finished episodes; NaN if none), ``reward``, ``loss_actor``
-            and ``loss_qvalue`` (NaN before the first update).
+            and ``loss_qvalue`` (NaN before the first update). With objective checks also
+            ``objective`` and ``objective_stderr`` (J of the returned iterate),
+            ``objective_last`` (J of the last iterate), ``objective_checks`` (how many) and
+            ``kept_transitions`` (when the returned iterate was checked); the checks are in
+            :attr:`checks`, the kept one in :attr:`kept_check`.
         """
         total = self.config.total_transitions if total_transitions is None else total_transitions
         if total <= 0:
             raise ValueError(f"total_transitions={total}; expected > 0")
         stop = self.transitions + total
-        sums = _Sums(self.device)
-        window = _Sums(self.device)
+        sums = RunningSums(self.device)
+        window = RunningSums(self.device)
         next_log = self.transitions + self.config.log_interval
-        start = time.perf_counter()
-        with tqdm(total=total, disable=not progress, desc="SAC", unit="tr", mininterval=2.0) as bar:
+        every = self.config.check_every if self.objective is not None else None
+        selector = IterateSelector() if every else None
+        checked_updates = self.updates
+        if selector is not None and (self._warm or self.transitions > 0):
+            self._check(selector)  # a warm-started phase: its starting policy is a check
+        next_check = self.transitions + (every or 0)
+        start, desc = time.perf_counter(), self.log_prefix
+        with tqdm(total=total, disable=not progress, desc=desc, unit="tr", mininterval=2.0) as bar:
             while self.transitions < stop:
                 warmup = self.transitions < self.config.warmup_transitions
                 td = self._collect(random_actions=warmup)
@@ -201,13 +287,48 @@ class SACPlanner:
                 for acc in (sums, window):
                     acc.add_step(td, finished, losses)
                 bar.update(self.num_envs)
+                if selector is not None and self.transitions >= next_check:
+                    next_check += every
+                    if self.updates > checked_updates:
+                        self._check(selector)
+                        checked_updates = self.updates
                 if self.transitions >= next_log:
                     scalars = window.means()
                     self._log(scalars, time.perf_counter() - start)
-                    bar.set_postfix({k: f"{v:.3g}" for k, v in scalars.items()})
-                    window = _Sums(self.device)
+                    if selector is not None and selector.checks:
+                        scalars["objective"] = selector.checks[-1].mean
+                    bar.set_postfix({k: f"{v:.3g}" for k, v in finite(scalars).items()})
+                    window = RunningSums(self.device)
                     next_log += self.config.log_interval
-        return {"transitions": self.transitions, "updates": self.updates, **sums.means()}
+        stats = {"transitions": self.transitions, "updates": self.updates, **sums.means()}
+        if selector is not None and self.updates > checked_updates:
+            self._check(selector)
+        return {**stats, **self._keep_best(selector)}
+
+    # -- objective checks --------------------------------------------------------------------
+    def _check(self, selector: IterateSelector) -> None:
+        estimate = self.objective.estimate(self.policy)
+        check = ObjectiveCheck(self.transitions, self.updates, estimate.mean, estimate.stderr)
+        selector.offer(check, self.warm_start_state)
+        self._log_scalars({"objective": check.mean, "objective_stderr": check.stderr})
+
+    def _keep_best(self, selector: IterateSelector | None) -> dict[str, float]:
+        """Loads the best checked iterate back (if it is not the current one)."""
+        self.checks = [] if selector is None else selector.checks
+        self.kept_check = None if selector is None else selector.best
+        if selector is None or selector.best is None:
+            return {}
+        if not selector.last_is_best:
+            self.warm_start(selector.snapshot, "warm_optimizer")
+        best = selector.best
+        self._log_scalars({"objective_kept": best.mean, "kept_transitions": best.transitions})
+        return {
+            "objective": best.mean,
+            "objective_stderr": best.stderr,
+            "objective_last": selector.checks[-1].mean,
+            "objective_checks": len(selector.checks),
+            "kept_transitions": best.transitions,
+        }
 
     # -- one env step and its updates -------------------------------------------------------
     @torch.no_grad()
@@ -241,6 +362,10 @@ class SACPlanner:
         batch = self.replay_buffer.sample(num_updates * bs).reshape(num_updates, bs)
         if self._fused is not None:
             batches = SACBatch.from_tensordict(batch, self.obs_keys, _ACTION)
+            if self.features is not None:
+                batches = batches._replace(
+                    obs=self.features(batches.obs), next_obs=self.features(batches.next_obs)
+                )
         total: dict[str, torch.Tensor] = {}
         for i in range(num_updates):
             if self._fused is not None:
@@ -264,47 +389,10 @@ class SACPlanner:
         }
 
     def _log(self, scalars: dict[str, float], elapsed: float) -> None:
-        if self.logger is None:
-            return
-        for name, value in scalars.items():
-            if math.isfinite(value):
-                self.logger.log_scalar(f"sac/{name}", value, step=self.transitions)
-        self.logger.log_scalar("sac/updates", self.updates, step=self.transitions)
-        self.logger.log_scalar("sac/seconds", elapsed, step=self.transitions)
+        self._log_scalars({**finite(scalars), "updates": self.updates, "seconds": elapsed})
 
-
-class _Sums:
-    """Device-side running sums of the logged quantities (synchronised only by :meth:`means`)."""
-
-    def __init__(self, device: torch.device) -> None:
-        zero = torch.zeros((), device=device)
-        self.reward, self.steps = zero.clone(), 0
-        self.returns, self.episodes = zero.clone(), zero.clone()
-        self.losses: dict[str, torch.Tensor] = {}
-        self.updates = 0
-
-    def add_step(
-        self,
-        td: TensorDictBase,
-        finished: tuple[torch.Tensor, torch.Tensor],
-        losses: Mapping[str, torch.Tensor],
-    ) -> None:
-        self.reward += td.get(("next", "reward")).mean().to(self.reward.device)
-        self.steps += 1
-        self.returns += finished[0].to(self.returns.device)
-        self.episodes += finished[1].to(self.episodes.device)
-        for key, value in losses.items():
-            self.losses[key] = self.losses.get(key, 0.0) + value
-        self.updates += bool(losses)
-
-    def means(self) -> dict[str, float]:
-        nan = float("nan")
-        episodes = self.episodes.item()
-        out = {
-            "reward": self.reward.item() / max(self.steps, 1),
-            "episode_return": self.returns.item() / episodes if episodes else nan,
-        }
-        for key in ("loss_actor", "loss_qvalue"):
-            value = self.losses.get(key)
-            out[key] = value.item() / self.updates if value is not None else nan
-        return out
+    def _log_scalars(self, scalars: Mapping[str, float]) -> None:
+        """Logs ``<log_prefix>/<name>`` at the current transition count."""
+        if self.logger is not None:
+            for name, value in scalars.items():
+                self.logger.log_scalar(f"{self.log_prefix}/{name}", value, step=self.transitions)
