@@ -23,9 +23,9 @@ TINY = {"hidden": (32, 32), "batch_size": 32}
 BELIEF_KEYS = ["observation", ("belief", "loc"), ("belief", "log_var")]
 
 
-def reference_loss(specs, obs_keys, hidden=(256, 256)):
+def reference_loss(specs, obs_keys, hidden=(256, 256), angle_dims=()):
     torch.manual_seed(0)
-    nets = make_sac_modules(specs, obs_keys, hidden)
+    nets = make_sac_modules(specs, obs_keys, hidden, angle_dims=angle_dims)
     loss = SACLoss(
         nets.actor,
         nets.qvalue,
@@ -36,6 +36,7 @@ def reference_loss(specs, obs_keys, hidden=(256, 256)):
         action_spec=specs[1],
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
+    loss.features = nets.features
     return loss
 
 
@@ -76,12 +77,16 @@ BELIEF_SPECS = (
 
 
 @pytest.mark.parametrize(
-    ("specs", "obs_keys"),
-    [(PENDULUM_SPECS, ["observation"]), (BELIEF_SPECS, BELIEF_KEYS)],
-    ids=["pendulum", "belief-2d-action"],
+    ("specs", "obs_keys", "angle_dims"),
+    [
+        (PENDULUM_SPECS, ["observation"], ()),
+        (BELIEF_SPECS, BELIEF_KEYS, ()),
+        (BELIEF_SPECS, BELIEF_KEYS, (1, 3)),
+    ],
+    ids=["pendulum", "belief-2d-action", "belief-angle-features"],
 )
-def test_fused_gradients_equal_sacloss(specs, obs_keys):
-    loss = reference_loss(specs, obs_keys)
+def test_fused_gradients_equal_sacloss(specs, obs_keys, angle_dims):
+    loss = reference_loss(specs, obs_keys, angle_dims=angle_dims)
     td = random_batch(specs, obs_keys)
     n, k = td.shape[0], specs[1].shape[-1]
     params = [p for p in loss.parameters() if p.requires_grad]
@@ -97,7 +102,10 @@ def test_fused_gradients_equal_sacloss(specs, obs_keys):
     torch.manual_seed(5)
     noise = torch.stack([torch.empty(n, k).normal_() for _ in range(2)])
     fused = FusedSACGradients(loss, gamma=0.99)
-    losses = fused(SACBatch.from_tensordict(td, obs_keys), noise)
+    batch = SACBatch.from_tensordict(td, obs_keys)
+    if loss.features is not None:  # the fused path reads the features the networks see
+        batch = batch._replace(obs=loss.features(batch.obs), next_obs=loss.features(batch.next_obs))
+    losses = fused(batch, noise)
 
     for key in ("loss_actor", "loss_qvalue"):
         torch.testing.assert_close(losses[key], out[key], rtol=1e-5, atol=1e-6)
