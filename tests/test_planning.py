@@ -13,6 +13,7 @@ from iwvi.planning import (
     SACBatch,
     SACConfig,
     SACPlanner,
+    action_bounds,
     make_sac_modules,
     native_bf16,
 )
@@ -38,6 +39,10 @@ def reference_loss(specs, obs_keys, hidden=(256, 256), angle_dims=()):
     loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
     loss.features = nets.features
     return loss
+
+
+def fused_of(loss, specs, bf16=False):
+    return FusedSACGradients.from_sac_loss(loss, *action_bounds(specs[1]), 0.99, bf16)
 
 
 def random_batch(specs, obs_keys, n=256, seed=1):
@@ -101,7 +106,7 @@ def test_fused_gradients_equal_sacloss(specs, obs_keys, angle_dims):
     # SACLoss draws the target's noise first, then the actor loss's: replay both draws.
     torch.manual_seed(5)
     noise = torch.stack([torch.empty(n, k).normal_() for _ in range(2)])
-    fused = FusedSACGradients(loss, gamma=0.99)
+    fused = fused_of(loss, specs)
     batch = SACBatch.from_tensordict(td, obs_keys)
     if loss.features is not None:  # the fused path reads the features the networks see
         batch = batch._replace(obs=loss.features(batch.obs), next_obs=loss.features(batch.next_obs))
@@ -115,14 +120,53 @@ def test_fused_gradients_equal_sacloss(specs, obs_keys, angle_dims):
         assert rel < 1e-5, rel
 
 
+def test_fused_contract_is_the_tensors_passed_in():
+    """The scale constants are the actor's mapping; bad inputs are refused by name."""
+    from tensordict.nn import NormalParamExtractor
+    from torchrl.modules import MLP, ValueOperator
+
+    from iwvi.planning.modules import SCALE_LB, SCALE_MAPPING, SCALE_MIN, SCALE_SHIFT
+
+    raw = torch.linspace(-30, 5, 50)
+    extractor = NormalParamExtractor(scale_mapping=SCALE_MAPPING, scale_lb=SCALE_LB)
+    _, scale = extractor(torch.stack([torch.zeros(50), raw], -1))
+    expected = (torch.nn.functional.softplus(raw + SCALE_SHIFT) + SCALE_MIN).clamp_min(SCALE_LB)
+    torch.testing.assert_close(scale.squeeze(-1), expected, rtol=0, atol=0)
+
+    loss = reference_loss(PENDULUM_SPECS, ["observation"], hidden=(8,))
+    value = ValueOperator(MLP(in_features=2, out_features=1, num_cells=[8]), ["observation"])
+    with_value = SACLoss(
+        make_sac_modules(PENDULUM_SPECS, hidden=(8,)).actor,
+        make_sac_modules(PENDULUM_SPECS, hidden=(8,)).qvalue,
+        value_network=value,
+        fixed_alpha=True,
+        loss_function="l2",
+        action_spec=PENDULUM_SPECS[1],
+    )
+    with pytest.raises(ValueError, match="value_network=None"):
+        fused_of(with_value, PENDULUM_SPECS)
+    params = fused_of(loss, PENDULUM_SPECS).parameters
+    layers = list(zip(params[::2], params[1::2], strict=True))
+    actor, critic = layers[:2], layers[2:]
+    with pytest.raises(ValueError, match="critic_layers"):
+        FusedSACGradients(actor, actor, actor, -2.0, 2.0, 0.0, 0.99)
+    fused = FusedSACGradients(
+        actor, critic, critic, torch.tensor([-2.0]), torch.tensor([2.0]), 0.0, 0.9
+    )
+    batch = SACBatch.from_tensordict(
+        random_batch(PENDULUM_SPECS, ["observation"], 16), ["observation"]
+    )
+    assert set(fused(batch)) == {"loss_actor", "loss_qvalue"}
+
+
 def test_bf16_losses_close_to_fp32():
     loss = reference_loss(PENDULUM_SPECS, ["observation"])
     batch = SACBatch.from_tensordict(random_batch(PENDULUM_SPECS, ["observation"]), ["observation"])
     noise = torch.randn(2, batch.obs.shape[0], 1)
-    fused = FusedSACGradients(loss, gamma=0.99)
+    fused = fused_of(loss, PENDULUM_SPECS)
     ref = fused(batch, noise)
     ref_grads = [p.grad for p in fused.parameters]
-    low = FusedSACGradients(loss, gamma=0.99, bf16=True)(batch, noise)
+    low = fused_of(loss, PENDULUM_SPECS, bf16=True)(batch, noise)
     for key in ref:
         torch.testing.assert_close(low[key], ref[key], rtol=1e-2, atol=1e-3)
     for p, g in zip(fused.parameters, ref_grads, strict=True):
@@ -132,7 +176,7 @@ def test_bf16_losses_close_to_fp32():
 def test_terminated_rows_do_not_bootstrap():
     loss = reference_loss(PENDULUM_SPECS, ["observation"], hidden=(16, 16))
     td = random_batch(PENDULUM_SPECS, ["observation"], n=64)
-    fused = FusedSACGradients(loss, gamma=0.99)
+    fused = fused_of(loss, PENDULUM_SPECS)
     batch = SACBatch.from_tensordict(td, ["observation"])
     terminal = fused(batch._replace(terminated=torch.ones_like(batch.terminated)))
     # with every row terminated, the target is the reward whatever the next state is

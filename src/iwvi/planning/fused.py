@@ -3,35 +3,34 @@
 :class:`FusedSACGradients` computes, in one forward and one manual backward pass, the
 gradients that ``(loss_actor + loss_qvalue).backward()`` gives for a
 ``SACLoss(value_network=None, fixed_alpha=True, loss_function="l2")`` built on the actor
-and Q-network of :func:`~iwvi.planning.modules.make_sac_modules`. It reads and writes the
-loss module's own parameters (``actor_network_params``, ``qvalue_network_params``,
-``target_qvalue_network_params``), so the optimisers, ``SoftUpdate`` and checkpoints are
-shared with the reference path. What makes it faster than the autograd path:
+and Q-network of :func:`~iwvi.planning.modules.make_sac_modules`, given their parameter
+tensors (shared with the optimisers, ``SoftUpdate``, checkpoints) and the hyperparameters.
+What makes it faster than the autograd path:
 
 - the actor runs once on ``[s'; s]`` (target action and reparameterised action together);
 - the twin Q-networks run as batched matmuls on their stacked ``[2, out, in]`` weights;
   on ``(s, ã)`` only the input gradient is propagated (the actor loss sees detached
   Q-parameters), on ``(s, a)`` only the weight gradients;
 - no autograd graph, no TensorDict or distribution objects on the hot path;
-- optionally (``bf16=True``), the hidden-layer matmuls and activations use bfloat16 (AMX on
-  recent Intel CPUs) while the master weights, the first layer (its inputs, e.g. belief
-  means that differ in the third digit, would not survive bfloat16 rounding), the heads
-  (loc, scale, log-prob, Q-values), the losses and the gradients handed to Adam stay
-  float32.
+- optionally (``bf16=True``), the hidden-layer matmuls and activations use bfloat16 while
+  the master weights, the first layer (belief means that differ in the third digit would not
+  survive bfloat16 rounding), the heads, the losses and the gradients stay float32.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
-from tensordict.nn import NormalParamExtractor, ProbabilisticTensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import SACLoss
+
+from iwvi.planning.modules import SCALE_LB, SCALE_MIN, SCALE_SHIFT
 
 __all__ = ["FusedSACGradients", "SACBatch", "native_bf16"]
 
@@ -209,61 +208,115 @@ class _MLP:
 class FusedSACGradients:
     """Writes the SAC actor and critic gradients of one batch into the parameters' ``.grad``.
 
+    The contract is the tensors and hyperparameters passed in (nothing is read from a loss
+    module): the losses are those of ``SACLoss(num_qvalue_nets=2, loss_function="l2",
+    fixed_alpha=True)`` without a value network, for
+
+    - an actor: a ReLU MLP ``obs → [loc, raw]`` (``2 × action_dim`` outputs) whose std is
+      ``max(softplus(raw + scale_shift) + scale_min, scale_lb)``, its action
+      ``mid + half·tanh(loc + std·ε)`` over ``[action_low, action_high]`` (the actor of
+      :func:`~iwvi.planning.modules.make_sac_modules`, with its default constants);
+    - twin ReLU-MLP critics ``[obs, action] → Q`` and their targets, each layer's weight and
+      bias stacked over the two networks (``[2, out, in]``, ``[2, out]``), as in
+      ``SACLoss.qvalue_network_params``.
+
+    The parameter tensors are used in place; :meth:`from_sac_loss` takes a ``SACLoss``'s.
+
     Args:
-        loss_module: the reference ``SACLoss`` (two Q-networks, fixed ``alpha``, ``"l2"``)
-            on the networks of :func:`~iwvi.planning.modules.make_sac_modules`; its
-            parameters are used in place.
+        actor_layers: ``[(weight, bias), ...]`` of the actor's linear layers, input first.
+        critic_layers: the same for the stacked online critics.
+        target_layers: the same for the stacked target critics.
+        action_low: lower action bounds ``[action_dim]``.
+        action_high: upper action bounds ``[action_dim]``.
+        log_alpha: log of the (fixed) entropy temperature.
         gamma: discount factor.
         bf16: run the hidden-layer matmuls (forward and backward) in bfloat16.
+        scale_shift, scale_min, scale_lb: the actor's std mapping (see above).
 
     Example:
-        >>> from iwvi.planning import make_sac_modules
+        >>> from iwvi.planning import action_bounds, make_sac_modules
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
-        >>> nets = make_sac_modules(TaskFamilyEnv(ViscousPendulum()), hidden=(8, 8))
+        >>> env = TaskFamilyEnv(ViscousPendulum())
+        >>> nets = make_sac_modules(env, hidden=(8, 8))
         >>> loss = SACLoss(nets.actor, nets.qvalue, fixed_alpha=True, alpha_init=0.2,
         ...     loss_function="l2")
-        >>> grads = FusedSACGradients(loss, gamma=0.99)
+        >>> grads = FusedSACGradients.from_sac_loss(loss, *action_bounds(env.action_spec), 0.99)
         >>> batch = SACBatch(torch.zeros(5, 2), torch.zeros(5, 1), torch.ones(5),
         ...     torch.zeros(5, dtype=torch.bool), torch.zeros(5, 2))
         >>> sorted(grads(batch))
         ['loss_actor', 'loss_qvalue']
     """
 
-    def __init__(self, loss_module: SACLoss, gamma: float, bf16: bool = False) -> None:
-        if loss_module.num_qvalue_nets != 2 or loss_module.loss_function != "l2":
-            raise ValueError("FusedSACGradients needs SACLoss(num_qvalue_nets=2, 'l2')")
-        if not loss_module.fixed_alpha or loss_module._version != 2:
+    def __init__(
+        self,
+        actor_layers: Sequence[tuple[torch.Tensor, torch.Tensor]],
+        critic_layers: Sequence[tuple[torch.Tensor, torch.Tensor]],
+        target_layers: Sequence[tuple[torch.Tensor, torch.Tensor]],
+        action_low: torch.Tensor,
+        action_high: torch.Tensor,
+        log_alpha: torch.Tensor | float,
+        gamma: float,
+        bf16: bool = False,
+        scale_shift: float = SCALE_SHIFT,
+        scale_min: float = SCALE_MIN,
+        scale_lb: float = SCALE_LB,
+    ) -> None:
+        if len(actor_layers) < 2 or len(critic_layers) != len(target_layers):
             raise ValueError(
-                "FusedSACGradients needs SACLoss(fixed_alpha=True, value_network=None)"
+                f"{len(actor_layers)} actor, {len(critic_layers)} critic and "
+                f"{len(target_layers)} target layers; expected >= 2 and as many targets"
             )
-        actor = loss_module.actor_network
-        extractors = [m for m in actor.modules() if isinstance(m, NormalParamExtractor)]
-        dists = [m for m in actor.modules() if isinstance(m, ProbabilisticTensorDictModule)]
-        if len(extractors) != 1 or len(dists) != 1:
-            raise ValueError("FusedSACGradients supports the actor of make_sac_modules only")
+        for name, layers in (("critic_layers", critic_layers), ("target_layers", target_layers)):
+            if any(w.dim() != 3 or w.shape[0] != 2 for w, _ in layers):
+                raise ValueError(f"{name}: expected twin weights stacked as [2, out, in]")
         dtype = torch.bfloat16 if bf16 else torch.float32
-        critic_layers = _linear_layers(loss_module.qvalue_network)
-        self.actor = _MLP(
-            _layer_params(loss_module.actor_network_params, _linear_layers(actor)), dtype
-        )
-        self.critic = _MLP(_layer_params(loss_module.qvalue_network_params, critic_layers), dtype)
-        self.target = _MLP(
-            _layer_params(loss_module.target_qvalue_network_params, critic_layers), dtype
-        )
+        self.actor = _MLP(list(actor_layers), dtype)
+        self.critic = _MLP(list(critic_layers), dtype)
+        self.target = _MLP(list(target_layers), dtype)
         self.parameters = [
             p for net in (self.actor, self.critic) for layer in net.layers for p in layer
         ]
-        mapping = extractors[0].scale_mapping
-        self.scale_bias, self.scale_min = float(mapping.bias), float(mapping.min_val)
-        self.scale_lb = float(extractors[0].scale_lb)
-        kwargs = dists[0].distribution_kwargs
+        self.scale_bias, self.scale_min, self.scale_lb = scale_shift, scale_min, scale_lb
         device = self.parameters[0].device
-        low, high = (torch.as_tensor(kwargs[key], device=device) for key in ("low", "high"))
+        low, high = (torch.as_tensor(x, device=device) for x in (action_low, action_high))
         self.mid, self.half = (high + low) / 2, (high - low) / 2
         self.log_half = self.half.log().sum()
-        self.log_alpha = loss_module.log_alpha
+        self.log_alpha = torch.as_tensor(log_alpha, device=device)
         self.gamma = float(gamma)
         self.tanh_lim = 1.0 - torch.finfo(torch.float32).resolution
+
+    @classmethod
+    def from_sac_loss(
+        cls,
+        loss_module: SACLoss,
+        action_low: torch.Tensor,
+        action_high: torch.Tensor,
+        gamma: float,
+        bf16: bool = False,
+    ) -> FusedSACGradients:
+        """The fused gradients of a ``SACLoss(num_qvalue_nets=2, loss_function="l2",
+        fixed_alpha=True)`` without a value network, on the networks of
+        :func:`~iwvi.planning.modules.make_sac_modules`: its public parameter tensordicts
+        (``actor_network_params``, ``qvalue_network_params``,
+        ``target_qvalue_network_params``) and ``log_alpha``."""
+        if loss_module.loss_function != "l2" or not loss_module.fixed_alpha:
+            raise ValueError(
+                "FusedSACGradients needs SACLoss(loss_function='l2', fixed_alpha=True)"
+            )
+        if "loss_value" in loss_module.out_keys:
+            raise ValueError("FusedSACGradients needs SACLoss(value_network=None)")
+        actor_names = _linear_layers(loss_module.actor_network)
+        critic_names = _linear_layers(loss_module.qvalue_network)
+        return cls(
+            _layer_params(loss_module.actor_network_params, actor_names),
+            _layer_params(loss_module.qvalue_network_params, critic_names),
+            _layer_params(loss_module.target_qvalue_network_params, critic_names),
+            action_low,
+            action_high,
+            loss_module.log_alpha,
+            gamma,
+            bf16,
+        )
 
     @torch.no_grad()
     def __call__(

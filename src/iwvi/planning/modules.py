@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict.nn import NormalParamExtractor, TensorDictModule, inv_softplus
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.data import Composite, TensorSpec
@@ -23,6 +23,8 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 __all__ = [
     "SCALE_LB",
     "SCALE_MAPPING",
+    "SCALE_MIN",
+    "SCALE_SHIFT",
     "ObservationFeatures",
     "SACModules",
     "action_bounds",
@@ -33,6 +35,11 @@ __all__ = [
 SCALE_MAPPING = "biased_softplus_1.0"
 """Maps the actor's raw scale output to the Gaussian std: ``softplus(x + b) + 0.01``, 1 at 0."""
 SCALE_LB = 1e-4
+"""Lower bound of the actor's Gaussian std."""
+SCALE_MIN = 0.01
+"""The ``+ 0.01`` of :data:`SCALE_MAPPING` (``biased_softplus``'s default ``min_val``)."""
+SCALE_SHIFT = inv_softplus(1.0 - SCALE_MIN)
+"""The ``b`` of :data:`SCALE_MAPPING`: ``softplus(b) + SCALE_MIN = 1``."""
 """Lower bound of the actor's Gaussian std."""
 
 

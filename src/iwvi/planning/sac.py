@@ -45,7 +45,7 @@ from iwvi.planning.bookkeeping import (
 )
 from iwvi.planning.config import WARM_START_MODES, SACConfig
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
-from iwvi.planning.modules import make_sac_modules, resolve_angle_dims
+from iwvi.planning.modules import action_bounds, make_sac_modules, resolve_angle_dims
 from iwvi.planning.objective import ObjectiveEstimator
 
 __all__ = ["SACPlanner"]
@@ -147,8 +147,10 @@ class SACPlanner:
         )
         self.bf16 = fused and (native_bf16(self.device) if config.bf16 is None else config.bf16)
         """whether the update runs its hidden layers in bfloat16 (``config.bf16`` resolved)"""
+        low, high = action_bounds(env.action_spec)
+        make_fused = FusedSACGradients.from_sac_loss
         self._fused = (
-            FusedSACGradients(self.loss_module, config.gamma, self.bf16) if fused else None
+            make_fused(self.loss_module, low, high, config.gamma, self.bf16) if fused else None
         )
         self.replay_buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_capacity, device=self.device)
