@@ -73,8 +73,8 @@ class ObservationFeatures(nn.Module):
 
     Example:
         >>> feat = ObservationFeatures(3, angle_dims=(0,), turns=2.0)
-        >>> feat(torch.tensor([[math.pi, 1.0, 0.5], [100.0, 1.0, 0.5]])).round(decimals=3)
-        tensor([[ 1.0000,  0.5000,  0.0000, -1.0000,  0.2500],
+        >>> feat(torch.tensor([[-math.pi, 1.0, 0.5], [100.0, 1.0, 0.5]])).round(decimals=3) + 0
+        tensor([[ 1.0000,  0.5000,  0.0000, -1.0000, -0.2500],
                 [ 1.0000,  0.5000, -0.5060,  0.8620,  1.0000]])
         >>> feat.out_dim
         5
