@@ -322,6 +322,11 @@ def read_wandb_records(path: Path):
             yield which, {i.key or "/".join(i.nested_key): json.loads(i.value_json) for i in items}
 
 
+def fault_injection_path() -> str:
+    """PYTHONPATH with tests/ first, so ``hooks=[fault_injection:...]`` resolves."""
+    return os.pathsep.join(filter(None, [str(REPO / "tests"), os.environ.get("PYTHONPATH")]))
+
+
 @pytest.mark.slow
 def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
     files = page_files()
@@ -338,7 +343,8 @@ def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
 
     job = [str(REPO / "recipes" / "joint_opt.py"), *page_command()]
     assert "task=custom" in job and "family=puck:WindyPuck" in job and "data.path=puck_data" in job
-    killed = run(*job, env={**env, "IWVI_KILL_AT": "post_planning:it2/planning"})
+    kill = {"IWVI_KILL_AT": "post_planning:it2/planning", "PYTHONPATH": fault_injection_path()}
+    killed = run(*job, "hooks=[fault_injection:register_kill_switch]", env={**env, **kill})
     assert killed.returncode != 0
     done = run(*job, env=env)
     assert done.returncode == 0, done.stderr[-3000:]

@@ -23,6 +23,7 @@ __all__ = [
     "EvalConfig",
     "JointConfig",
     "LoggerConfig",
+    "ObjectiveConfig",
     "PenaltyConfig",
     "PolicyEvaluationRunConfig",
     "PredictionConfig",
@@ -238,6 +239,28 @@ class JointConfig:
 
 
 @dataclass
+class ObjectiveConfig:
+    """The unified objective J and the monotone MM loop (SPEC §9).
+
+    J(π; model) is the penalised discounted return in the simulation BAMDP, from the belief
+    prior, over ``episodes`` episodes stratified over the tasks, on common random numbers.
+    The planner keeps its best checked iterate by J (``sac.check_every``); between outer
+    iterations the new policy replaces the previous one only if
+    ``J(new; new model) ≥ J(previous; new model) − SE`` of their paired difference.
+    """
+
+    episodes: int = 200
+    """episodes of each J estimate (one per sub-env of the estimator's env)"""
+    seed: int = 424242
+    """common-random-number seed of every estimate, offset by the run's seed"""
+    accept_if_not_worse: bool = True
+    """the MM step between iterations (off: the new policy always replaces the previous)"""
+
+    def __post_init__(self) -> None:
+        check_field(self, "episodes", self.episodes >= 2, ">= 2")
+
+
+@dataclass
 class EvalConfig:
     """Evaluation in the real BAMDP (SPEC §8)."""
 
@@ -333,6 +356,7 @@ class RunConfig:
     """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates; the
     trainer runs it on ``device`` (``sac.device`` is for the planner used on its own)"""
     joint: JointConfig = field(default_factory=JointConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     bounds: BoundsConfig = field(default_factory=BoundsConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)

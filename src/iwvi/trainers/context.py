@@ -22,7 +22,7 @@ from iwvi.envs.simulation import SimulationBAMDPEnv, offline_state_bound
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.belief import BeliefUpdater
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
-from iwvi.planning import SACPlanner
+from iwvi.planning import ObjectiveEstimator, SACPlanner, stratified_tasks
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.builders import make_belief
 from iwvi.trainers.prior_fit import fit_belief_prior
@@ -117,15 +117,15 @@ class RunContext:
         family: the task family of the data.
         logger: a torchrl logger (wrapped in :class:`~iwvi.utils.SafeLogger`) or ``None``.
         belief: ``belief(state) -> BeliefUpdater``; default :meth:`default_belief`.
-        planner: ``planner(state, init_state, seed) -> SACPlanner``; default
-            :meth:`default_planner`.
+        planner: ``planner(state, init_state, seed, log_prefix="sac") -> SACPlanner``;
+            default :meth:`default_planner`.
     """
 
     config: RunConfig
     family: TaskFamily
     logger: SafeLogger | None = None
     belief: Callable[[RunState], BeliefUpdater] | None = None
-    planner: Callable[[RunState, dict | None, int], SACPlanner] | None = None
+    planner: Callable[..., SACPlanner] | None = None
 
     def __post_init__(self) -> None:
         if self.logger is not None and not isinstance(self.logger, SafeLogger):
@@ -165,7 +165,13 @@ class RunContext:
             prior.mixture,
         )
 
-    def simulation_env(self, state: RunState, num_envs: int, penalised: bool = True):
+    def simulation_env(
+        self,
+        state: RunState,
+        num_envs: int,
+        penalised: bool = True,
+        task_assignment: torch.Tensor | None = None,
+    ) -> SimulationBAMDPEnv:
         """The simulation BAMDP of the current model, belief and (optionally) penalty."""
         return SimulationBAMDPEnv(
             self.family,
@@ -180,17 +186,37 @@ class RunContext:
             divergence_reward=self.config.penalty.divergence_reward,
             divergence_mode=self.config.penalty.divergence_mode,
             penalty_shift=state.h_min if self.config.penalty.shift_by_h_min else 0.0,
+            task_assignment=task_assignment,
             device=self.device,
         )
 
-    def default_planner(self, state: RunState, init_state: dict | None, seed: int) -> SACPlanner:
+    def objective(self, state: RunState) -> ObjectiveEstimator:
+        """J(π; current model): the penalised simulation BAMDP, ``objective.episodes``
+        episodes stratified over the tasks, on the run's common random numbers."""
+        config = self.config.objective
+        tasks = stratified_tasks(config.episodes, state.task_loc.shape[0], self.device)
+        env = self.simulation_env(state, config.episodes, task_assignment=tasks)
+        return ObjectiveEstimator(env, self.config.sac.gamma, seed=config.seed + self.config.seed)
+
+    def default_planner(
+        self, state: RunState, init_state: dict | None, seed: int, log_prefix: str = "sac"
+    ) -> SACPlanner:
         """SAC of ``config.sac`` in the penalised simulation BAMDP, warm-started from
-        ``init_state`` when given."""
+        ``init_state`` (``sac.warm_start`` says what is copied) and, with
+        ``sac.check_every``, returning its best iterate by J."""
         sac = dataclasses.replace(self.config.sac, seed=seed, device=str(self.device))
         env = self.simulation_env(state, sac.num_envs or 1)
-        planner = SACPlanner(env, sac, obs_keys=POLICY_OBS_KEYS, logger=self.logger)
+        objective = self.objective(state) if sac.check_every else None
+        planner = SACPlanner(
+            env,
+            sac,
+            obs_keys=POLICY_OBS_KEYS,
+            logger=self.logger,
+            objective=objective,
+            log_prefix=log_prefix,
+        )
         if init_state is not None:
-            planner.load_policy_state(init_state)
+            planner.warm_start(init_state)
         return planner
 
     def policy(self, state: RunState) -> TensorDictModuleBase:
@@ -201,4 +227,6 @@ class RunContext:
         if state.policy_state is None:
             raise RuntimeError("no policy has been planned yet")
         with torch.random.fork_rng(devices=[]):
-            return self.planner(state, state.policy_state, 0).policy
+            planner = self.planner(state, None, 0)
+            planner.warm_start(state.policy_state, mode="warm")
+            return planner.policy

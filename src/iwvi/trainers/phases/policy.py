@@ -13,6 +13,7 @@ from iwvi.config import eval_kwargs
 from iwvi.evaluation.bounds import evaluate_bounds
 from iwvi.evaluation.real import evaluate_in_real_bamdp
 from iwvi.objectives.penalty import PenaltyLoss
+from iwvi.planning import paired_difference
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
 from iwvi.trainers.phases.base import Phase, record_fit, update_kappa
@@ -81,10 +82,15 @@ class FitPenaltyAndPrior(Phase):
 
 @dataclass(frozen=True)
 class Plan(Phase):
-    """SAC in the penalised simulation BAMDP (SPEC §6), warm-started when configured.
+    """SAC in the penalised simulation BAMDP (SPEC §6), warm-started when configured; with
+    ``sac.check_every`` the planner returns its best iterate by J, and with
+    ``objective.accept_if_not_worse`` the MM step keeps the previous policy unless the new
+    one is at least as good in the new model (SPEC §9).
 
     Reads everything the planner's env needs (``model``, encodings, ``prior``, ``penalty``,
-    ``kappa``) and ``policy_state`` (warm start); writes ``policy_state``.
+    ``kappa``) and ``policy_state`` (warm start, MM step); writes ``policy_state``
+    (networks and Adam state) and ``results["iterations"][k]["planning" | "objective" |
+    "mm"]``.
 
     Example:
         >>> Plan("it1/planning", iteration=1).hook
@@ -96,20 +102,35 @@ class Plan(Phase):
     def run(self, state: RunState, context: RunContext) -> RunState:
         config = context.config
         init = state.policy_state if config.joint.warm_start_policy else None
-        planner = context.planner(state, init, int(torch.randint(2**31 - 1, ())))
+        seed = int(torch.randint(2**31 - 1, ()))
+        planner = context.planner(state, init, seed, f"it{self.iteration}/sac")
         stats = planner.train(progress=config.progress)
         state.phase_record(self.name)["bf16"] = planner.bf16
         record_divergence(self.name, planner.env.divergence_counts(), stats, state.results)
-        policy_state = planner.policy_state()
-        bad = [key for key, value in policy_state.items() if not torch.isfinite(value).all()]
+        planned = planner.warm_start_state()
+        bad = [k for k, v in planned["policy"].items() if not torch.isfinite(v).all()]
         if bad:
             raise FloatingPointError(
                 f"{self.name}: SAC diverged; non-finite parameters {bad[:3]} after "
                 f"{int(stats['transitions'])} transitions (losses: actor {stats['loss_actor']}, "
                 f"critic {stats['loss_qvalue']})"
             )
-        state.policy_state = policy_state
-        state.iteration(self.iteration)["planning"] = {k: float(v) for k, v in stats.items()}
+        record = state.iteration(self.iteration)
+        record["planning"] = {k: float(v) for k, v in stats.items()}
+        if planner.checks:
+            record["objective"] = {
+                "checks": [check._asdict() for check in planner.checks],
+                "kept": planner.kept_check._asdict(),
+            }
+        accept = True
+        if state.policy_state is not None and config.objective.accept_if_not_worse:
+            record["mm"] = mm_step(state, context, planner)
+            accept = record["mm"]["accepted"]
+            for key in ("objective_new", "objective_previous", "difference", "accepted"):
+                value = float(record["mm"][key])
+                context.log_scalar(f"it{self.iteration}/mm/{key}", value, state.completed)
+        if accept:
+            state.policy_state = planned
         return state
 
 
@@ -172,6 +193,23 @@ class Bounds(Phase):
             device=context.device,
         )
         return state
+
+
+def mm_step(state: RunState, context: RunContext, planner) -> dict[str, Any]:
+    """The MM acceptance test: J of the planned and of the previous policy in the current
+    (new) model on common random numbers; the new one is accepted unless it is worse by more
+    than the standard error of the paired difference."""
+    objective = context.objective(state)
+    new = objective.estimate(planner.policy)
+    previous = objective.estimate(context.policy(state))  # state.policy_state: the previous
+    difference = paired_difference(new, previous)
+    return {
+        "objective_new": new.mean,
+        "objective_previous": previous.mean,
+        "difference": difference.mean,
+        "difference_stderr": difference.stderr,
+        "accepted": bool(difference.mean >= -difference.stderr),
+    }
 
 
 def record_divergence(
