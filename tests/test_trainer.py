@@ -274,3 +274,27 @@ def test_final_ratio_refit_adds_one_ratio_fit_before_the_penalty():
     names = [p.name for p in programs.joint(config)]
     assert names[names.index("it2/iw1/vae") + 1 : names.index("it2/penalty")] == ["it2/iw2/ratio"]
     assert [p.name for p in programs.policy_evaluation(config)][-1] == "it2/iw2/ratio"
+
+
+@pytest.mark.slow
+def test_each_preset_runs_through_the_main_job_at_tiny_budgets(tmp_path):
+    runs = {
+        "default": ["sac.check_every=100", "objective.episodes=8"],
+        "paper": ["preset=paper"],
+    }
+    results = {}
+    for preset, extra in runs.items():
+        cmd, env = _recipe(tmp_path / preset, *extra)
+        subprocess.run(cmd, env=env, check=True, capture_output=True)
+        results[preset] = json.loads((tmp_path / preset / "results.json").read_text())
+    paper, default = results["paper"], results["default"]
+    # paper: the weighted fits keep their last epoch, one more ratio fit, no selection, no MM
+    for name in ("it2/iw0/vae", "it2/iw1/vae", "it2/iw0/ratio"):
+        assert paper["phases"][name]["kept_epoch"] == paper["phases"][name]["epochs"]
+    assert "it2/iw2/ratio" in paper["phases"] and "it2/iw2/ratio" not in default["phases"]
+    assert "objective" not in paper["iterations"]["2"] and "mm" not in paper["iterations"]["2"]
+    # default: the best checked iterate is returned, and the MM step was taken
+    checks = default["iterations"]["2"]["objective"]
+    assert checks["checks"][0]["transitions"] == 0  # the warm start is the first check
+    assert checks["kept"]["mean"] == max(c["mean"] for c in checks["checks"])
+    assert isinstance(default["iterations"]["2"]["mm"]["accepted"], bool)

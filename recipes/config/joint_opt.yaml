@@ -4,6 +4,7 @@
 defaults:
   - run_schema
   - task: pendulum
+  - preset: default
   - _self_
 
 name: joint

@@ -5,6 +5,7 @@
 defaults:
   - policy_evaluation_schema
   - task: pendulum
+  - preset: default
   - _self_
 
 name: policy_evaluation

@@ -318,6 +318,10 @@ class LoggerConfig:
         check_field(self, "mode", self.mode in modes, f"one of {modes}")
 
 
+PRESETS = ("default", "paper")
+"""The presets of ``recipes/config/preset/`` (docs/deviations.md, "Presets")."""
+
+
 @dataclass
 class RunConfig:
     """A whole run of the joint (or, with one outer iteration, two-stage) method."""
@@ -343,6 +347,9 @@ class RunConfig:
     """allow starting afresh in a run_dir that holds another config's artefacts"""
     progress: bool = True
     """tqdm bars"""
+    preset: str = "default"
+    """which preset the run's settings started from: ``default`` (this project's choices)
+    or ``paper`` (the paper's and the authors' code's; ``recipes/config/preset/``)"""
     hooks: list[str] = field(default_factory=list)
     """extra trainer ops as ``"module:function"`` import paths, each called with the trainer
     (given on the command line; never read back from a saved run)"""
@@ -352,7 +359,7 @@ class RunConfig:
     belief: BeliefConfig = field(default_factory=BeliefConfig)
     penalty: PenaltyConfig = field(default_factory=PenaltyConfig)
     ratio: RatioConfig = field(default_factory=RatioConfig)
-    sac: SACConfig = field(default_factory=lambda: SACConfig(num_envs=8))
+    sac: SACConfig = field(default_factory=lambda: SACConfig(num_envs=8, angle_features=True))
     """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates; the
     trainer runs it on ``device`` (``sac.device`` is for the planner used on its own)"""
     joint: JointConfig = field(default_factory=JointConfig)
@@ -363,6 +370,8 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         from iwvi.tasks.registry import available_families, family_class
+
+        check_field(self, "preset", self.preset in PRESETS, f"one of {PRESETS}")
 
         families = available_families()
         if self.task == "custom":
