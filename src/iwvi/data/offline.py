@@ -10,6 +10,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import RandomPolicy
 
+from iwvi.data.storage import read_tensordict_dir, write_dir_atomic
 from iwvi.data.validate import DatasetError, OfflineKeys, key_name, validate_dataset
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
@@ -109,37 +110,46 @@ def save_dataset(
     """Validates and saves a dataset as a TensorDict memmap directory.
 
     An existing path is never replaced unless ``overwrite=True``. ``info`` (family name,
-    seed, behaviour policy, ...) is stored as JSON beside the tensors.
+    seed, behaviour policy, ...) is stored as JSON beside the tensors. The directory is
+    written under a temporary name and renamed into place when complete, so an interrupted
+    save leaves ``path`` absent (or, with ``overwrite``, the earlier copy).
+
+    Example:
+        >>> import tempfile
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=2, num_transitions=3)
+        >>> path = save_dataset(data, Path(tempfile.mkdtemp()) / "ds", info={"seed": 0})
+        >>> load_dataset(path)[1]
+        {'seed': 0}
     """
     validate_dataset(data)
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise FileExistsError(
-            f"dataset path {str(path)!r} already exists; choose another path or pass overwrite=True"
-        )
-    data.memmap(path, existsok=overwrite)
-    with open(path / _INFO_FILE, "w") as f:
-        json.dump(info or {}, f, indent=2, sort_keys=True)
-    return path
+    text = json.dumps(info or {}, indent=2, sort_keys=True)
+
+    def write(directory: Path) -> None:
+        data.memmap(directory, existsok=True)
+        (directory / _INFO_FILE).write_text(text)
+
+    return write_dir_atomic(path, write, overwrite)
 
 
 def load_dataset(path: str | Path, family: TaskFamily | None = None) -> tuple[TensorDict, dict]:
     """Loads a dataset saved by :func:`save_dataset` (or any memmap in the same layout).
 
-    The data are read into memory and validated (against ``family`` when given) before
-    they are returned with the stored info dict.
+    The directory is only read: JSON metadata, then each tensor file, read-only, after its
+    size is checked against ``meta.json``; a field that is not a plain tensor (a pickle, for
+    one) is refused unread. The data are validated (against ``family`` when given) before
+    they are returned in memory with the stored info dict. Every fault is a
+    :class:`~iwvi.data.DatasetError` naming the key.
     """
     path = Path(path)
     if not path.is_dir():
         raise DatasetError(f"dataset path {str(path)!r} is not a directory")
-    try:
-        data = TensorDict.load_memmap(path).to_tensordict()
-    except Exception as err:  # a corrupt or foreign directory
-        raise DatasetError(
-            f"dataset path {str(path)!r} could not be read as a TensorDict: {err}"
-        ) from err
+    data = read_tensordict_dir(path)
     info_file = path / _INFO_FILE
-    info = json.loads(info_file.read_text()) if info_file.exists() else {}
+    try:
+        info = json.loads(info_file.read_text()) if info_file.exists() else {}
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise DatasetError(f"dataset info {str(info_file)!r} is not valid JSON: {err}") from None
     return validate_dataset(data, family), info
 
 
