@@ -38,6 +38,7 @@ from tensordict import TensorDictBase
 from iwvi.data import load_dataset
 from iwvi.planning.sac import SACPlanner
 from iwvi.tasks import make_family
+from iwvi.trainers.checkpoint import load_checkpoint
 from iwvi.trainers.joint import POLICY_OBS_KEYS, JointTrainer
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
@@ -80,7 +81,7 @@ def make_trainer(args: argparse.Namespace, scratch: Path) -> JointTrainer:
         except _ReachedPlanning:
             shutil.copyfile(trainer.checkpoint_path, snapshot)
         trainer = JointTrainer(config, family, data, scratch)
-    trainer.load_state_dict(torch.load(snapshot, weights_only=False, map_location="cpu"))
+    trainer.load_state_dict(load_checkpoint(snapshot, map_location="cpu"))
     if trainer.completed != index:
         raise ValueError(
             f"snapshot {str(snapshot)!r} has {trainer.completed} phases done; expected {index} "

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from iwvi.config import RunConfig
+from iwvi.config_checks import check_run_config
 from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
 from iwvi.evaluation import spearman
 from iwvi.evaluation.figures import (
@@ -29,6 +30,7 @@ from iwvi.tasks import make_family
 from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.joint import JointTrainer
 from iwvi.utils import make_logger
+from iwvi.utils.runlock import RunLock
 
 ConfigStore.instance().store(name="run_schema", node=RunConfig)
 log = logging.getLogger(__name__)
@@ -298,15 +300,17 @@ def run(cfg: DictConfig) -> dict:
         os.getpid(),
     )
     config = to_run_config(cfg)
-    run_dir = prepare_run_dir(config, cfg)
-    logger = make_run_logger(config, run_dir, cfg)
-    torch.manual_seed(config.seed)
-    family, data = make_data(config, run_dir)
-    trainer = JointTrainer(config, family, data, run_dir, logger)
-    register_progress_hooks(trainer)
-    register_figure_hooks(trainer, run_dir, logger)
-    register_kill_switch(trainer)
-    results = trainer.train()
+    check_run_config(cfg, config)  # unknown keys, device, budgets, data sizes: before any write
+    with RunLock(ensure_writable_dir(config.run_dir)):  # one run per run directory
+        run_dir = prepare_run_dir(config, cfg)
+        logger = make_run_logger(config, run_dir, cfg)
+        torch.manual_seed(config.seed)
+        family, data = make_data(config, run_dir)
+        trainer = JointTrainer(config, family, data, run_dir, logger)
+        register_progress_hooks(trainer)
+        register_figure_hooks(trainer, run_dir, logger)
+        register_kill_switch(trainer)
+        results = trainer.train()
     summary = {
         k: results[k]
         for k in ("two_stage_return", "joint_return", "paired_difference", "total_seconds")
