@@ -584,7 +584,7 @@ def test_a_full_disk_fails_naming_the_checkpoint_and_keeps_the_last_one(
 
     def fsync(fd):
         calls.append(fd)
-        if len(calls) == 3:  # the second checkpoint's payload (each checkpoint syncs 2 files)
+        if len(calls) == 3:  # the second checkpoint (each syncs its file, then the directory)
             raise OSError(errno.ENOSPC, "No space left on device")
         real_fsync(fd)
 

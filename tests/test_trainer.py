@@ -136,7 +136,10 @@ def test_checkpoint_corruption_is_detected(tmp_path):
     path.write_bytes(raw[:-1] + bytes([raw[-1] ^ 1]))  # one flipped bit
     with pytest.raises(CheckpointError, match="corrupted or truncated"):
         load_checkpoint(path)
-    (tmp_path / "c.pt.sha256").unlink()
+    path.write_bytes(raw[:10])  # cut inside the digest header
+    with pytest.raises(CheckpointError, match="corrupted or truncated"):
+        load_checkpoint(path)
+    path.unlink()
     with pytest.raises(CheckpointError, match="missing"):
         load_checkpoint(path)
 

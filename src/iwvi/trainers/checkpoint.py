@@ -173,7 +173,7 @@ def load_checkpoint(
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} is missing")
     data = path.read_bytes()
-    if data.startswith(_MAGIC):
+    if data.startswith(_MAGIC) or _MAGIC.startswith(data):  # whole, or cut inside the header
         expected = data[len(_MAGIC) : _HEADER_SIZE - 1].decode("ascii", errors="replace")
         payload = data[_HEADER_SIZE:]
         intact = len(data) >= _HEADER_SIZE and data[_HEADER_SIZE - 1 : _HEADER_SIZE] == b"\n"

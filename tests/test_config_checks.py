@@ -1,0 +1,68 @@
+"""Config checks (issue 17): each bad case is a named error before any run-directory write."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from iwvi.config_checks import check_device, check_run_config
+from iwvi.data import collect_offline_dataset, save_dataset
+from iwvi.tasks import ViscousPendulum
+from test_dataset_safety import compose_joint
+from test_reliability import recipe
+from test_trainer import TINY_OVERRIDES
+
+CASES = {
+    "+key typo": (
+        ["+vae_fit.lrr=0.1"],
+        "unknown config key 'vae_fit.lrr' (a +key/++key addition that nothing reads); "
+        "did you mean 'vae_fit.lr'?",
+    ),
+    "++key typo": (["++sac.totl_transitions=5"], "did you mean 'sac.total_transitions'?"),
+    "+key at the top": (["+sed=3"], "unknown config key 'sed' (a +key/++key addition"),
+    "+nested dict": (["+data.extra.x=1"], "unknown config key 'data.extra'"),
+    "device=banana": (["device=banana"], "device='banana' is not a torch device"),
+    "absent cuda": (["device=cuda:7"], "device='cuda:7' is not available"),
+    "meta device": (["device=meta"], "device='meta' has type 'meta'"),
+    "warm-up without updates": (
+        ["sac.warmup_transitions=400"],
+        "sac: warmup_transitions=400 >= total_transitions=400: every step would be a random "
+        "warm-up step and the planner would never update",
+    ),
+    "oracle warm-up without updates": (
+        ["bounds.oracle=true", "bounds.oracle_transitions=40"],
+        "warmup_transitions=40 >= bounds.oracle_transitions=40",
+    ),
+    "num_tasks vs data.path": (["data.num_tasks=7"], "data.num_tasks=7 but the dataset at "),
+    "num_transitions vs data.path": (
+        ["data.num_transitions=20"],
+        "has 30 transitions per task; set data.num_transitions=30",
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def dataset_path(tmp_path_factory):
+    data = collect_offline_dataset(ViscousPendulum(), num_tasks=6, num_transitions=30, seed=0)
+    return save_dataset(data, tmp_path_factory.mktemp("data") / "ds")
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_each_bad_config_is_named_before_the_run_directory_exists(case, dataset_path, tmp_path):
+    overrides, message = CASES[case]
+    run_dir = tmp_path / "run"
+    data = [f"data.path={dataset_path}"] if "data.path" in case else []
+    cfg = compose_joint(f"run_dir={run_dir}", *TINY_OVERRIDES, *data, *overrides)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        recipe.run(cfg)
+    assert not run_dir.exists()  # no run directory, no logger, no data collection
+
+
+def test_a_dataset_of_the_configured_sizes_passes(dataset_path, tmp_path):
+    cfg = compose_joint(f"run_dir={tmp_path}", *TINY_OVERRIDES, f"data.path={dataset_path}")
+    check_run_config(cfg, recipe.to_run_config(cfg))  # no error
+
+
+def test_a_cpu_device_is_accepted_in_every_spelling():
+    assert {check_device(d).type for d in ("cpu", "cpu:0")} == {"cpu"}
