@@ -137,8 +137,9 @@ def test_kill_9_at_random_instants_while_writing_leaves_the_previous_or_the_new(
             log = os.read(read_end, 1 << 20).decode().split()
         except BlockingIOError:
             log = []
-        started = [int(s) for kind, s in zip(log[::2], log[1::2]) if kind == "start"]
-        done = [int(s) for kind, s in zip(log[::2], log[1::2]) if kind == "done"]
+        events = list(zip(log[::2], log[1::2], strict=False))  # a kill may cut the last line
+        started = [int(s) for kind, s in events if kind == "start" and s.isdigit()]
+        done = [int(s) for kind, s in events if kind == "done" and s.isdigit()]
         state = load_checkpoint(path)  # never a refusal
         step = state["step"]
         if started:

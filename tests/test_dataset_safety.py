@@ -113,7 +113,7 @@ def test_loading_only_reads(data, tmp_path):
 def test_a_directory_without_meta_is_named(tmp_path):
     (tmp_path / "ds").mkdir()
     (tmp_path / "ds" / "observation.memmap").write_bytes(b"\0" * 8)
-    with pytest.raises(DatasetError, match="has no meta.json"):
+    with pytest.raises(DatasetError, match=r"has no meta\.json"):
         load_dataset(tmp_path / "ds")
 
 
@@ -155,5 +155,7 @@ def test_kill_9_while_saving_leaves_no_dataset_or_a_whole_one(tmp_path):
         else:
             outcomes.add("absent")
             save_dataset(big, path)  # the rerun saves it, and clears the dead save's leftovers
-        assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(f".{path.name}.")) == []
+        assert (
+            sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(f".{path.name}.")) == []
+        )
     assert "absent" in outcomes

@@ -16,6 +16,7 @@ from test_dataset_safety import compose_joint
 from test_reliability import recipe
 from test_trainer import REPO, TINY_OVERRIDES
 
+
 def test_a_second_run_stops_at_once_naming_the_holder_and_a_kill_releases_it(tmp_path):
     run_dir = tmp_path / "run"
     read_end, write_end = os.pipe()
@@ -50,7 +51,9 @@ def test_two_concurrent_recipe_runs_on_one_directory(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     cmd = [sys.executable, str(REPO / "recipes" / "joint_opt.py"), f"run_dir={run_dir}"]
     cmd += [*TINY_OVERRIDES, "logger.backend=none"]
-    first = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     lock = run_dir / LOCK_FILE
     deadline = time.time() + 120
     while not (lock.exists() and lock.read_text().strip()) and time.time() < deadline:
@@ -59,7 +62,7 @@ def test_two_concurrent_recipe_runs_on_one_directory(tmp_path):
     assert first.poll() is None, "the first run ended before the second started"
     assert second.returncode != 0
     assert f"is in use by another run (pid {first.pid})" in second.stderr
-    out, err = first.communicate(timeout=600)
+    _, err = first.communicate(timeout=600)
     assert first.returncode == 0, err[-2000:]
     done = re.findall(r"\[\d+/\d+\] (\S+) done", err)
     assert len(done) == len(set(done)) and done[-1] == "it2/evaluation"  # each phase once
