@@ -46,6 +46,7 @@ from iwvi.trainers import (
     phase_seed,
     programs,
 )
+from iwvi.trainers.checkpoint import load_checkpoint
 from iwvi.trainers.state import RunState
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
@@ -93,7 +94,7 @@ def make_trainer(args: argparse.Namespace, scratch: Path) -> Trainer:
         except _ReachedPlanning:
             shutil.copyfile(trainer.checkpoint_path, snapshot)
         trainer = build()
-    trainer.load_state_dict(torch.load(snapshot, weights_only=False, map_location="cpu"))
+    trainer.load_state_dict(load_checkpoint(snapshot, map_location="cpu"))
     if trainer.state.completed != index:
         raise ValueError(
             f"snapshot {str(snapshot)!r} has {trainer.state.completed} phases done; expected {index} "

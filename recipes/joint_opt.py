@@ -19,7 +19,9 @@ from omegaconf import DictConfig
 
 from common import make_run_logger, print_summary, settings, to_run_config
 from iwvi.config import RunConfig
+from iwvi.config_checks import check_run_config
 from iwvi.trainers import RunContext, Trainer, make_run_state, programs
+from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.hooks import (
     register_figure_hooks,
     register_hooks_by_path,
@@ -28,6 +30,7 @@ from iwvi.trainers.hooks import (
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
 from iwvi.utils import summary_scalars
+from iwvi.utils.runlock import RunLock
 from task_choice import check_task_choice
 
 
@@ -36,19 +39,21 @@ def run(cfg: DictConfig, program: Callable[[RunConfig], list[Phase]] = programs.
     torch.set_num_threads(1)
     check_task_choice()  # a command that removed the task config must not run the pendulum
     config = to_run_config(cfg)  # typed and checked before any work
-    run_dir = prepare_run_dir(config, settings(cfg))  # refuses another config's run
-    logger = make_run_logger(config, run_dir, cfg)
-    torch.manual_seed(config.seed)
-    family, data = make_offline_data(config, run_dir)  # collected once, then reloaded
-    state = make_run_state(config, family, data)  # BAMDP model, û, ŵ: pass your own here
-    context = RunContext(config, family, logger)  # the belief and planner builders
-    trainer = Trainer(program(config), state, context, run_dir)
-    register_progress_hooks(trainer)
-    register_figure_hooks(trainer, run_dir / "figures")
-    register_hooks_by_path(trainer, config.hooks)  # the user's own ops, by import path
-    results = trainer.train()  # resumes after the last checkpointed phase
-    if context.logger is not None:  # bounds and final returns as the run's summary scalars
-        context.logger.log_summary(summary_scalars(results))
+    check_run_config(cfg, config)  # unknown keys, device, budgets, data sizes
+    with RunLock(ensure_writable_dir(config.run_dir)):  # one run per run directory
+        run_dir = prepare_run_dir(config, settings(cfg))  # refuses another config's run
+        logger = make_run_logger(config, run_dir, cfg)
+        torch.manual_seed(config.seed)
+        family, data = make_offline_data(config, run_dir)  # collected once, then reloaded
+        state = make_run_state(config, family, data)  # BAMDP model, û, ŵ: pass your own here
+        context = RunContext(config, family, logger)  # the belief and planner builders
+        trainer = Trainer(program(config), state, context, run_dir)
+        register_progress_hooks(trainer)
+        register_figure_hooks(trainer, run_dir / "figures")
+        register_hooks_by_path(trainer, config.hooks)  # the user's own ops, by import path
+        results = trainer.train()  # resumes after the last checkpointed phase
+        if context.logger is not None:  # bounds and final returns as summary scalars
+            context.logger.log_summary(summary_scalars(results))
     print_summary(results, run_dir)
     return results
 

@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 
 from common import make_run_logger, settings, to_run_config
 from iwvi.config import PolicyEvaluationRunConfig
+from iwvi.config_checks import check_run_config
 from iwvi.evaluation.controllers import pendulum_swing_up_policy
 from iwvi.evaluation.figures import (
     plot_behaviour_grid,
@@ -37,6 +38,7 @@ from iwvi.evaluation.figures import (
 )
 from iwvi.evaluation.prediction import predict_behaviour, real_behaviour
 from iwvi.trainers import RunContext, RunState, Trainer, make_run_state, programs
+from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.hooks import (
     register_figure_hooks,
     register_hooks_by_path,
@@ -44,6 +46,7 @@ from iwvi.trainers.hooks import (
 )
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
+from iwvi.utils.runlock import RunLock
 
 ConfigStore.instance().store(name="policy_evaluation_schema", node=PolicyEvaluationRunConfig)
 
@@ -134,19 +137,21 @@ def run_policy_evaluation(cfg: DictConfig) -> dict:
             f"joint.outer_iterations={config.joint.outer_iterations}; expected 2 "
             "(plain VI, then the importance-weighted rounds)"
         )
-    run_dir = prepare_run_dir(config, settings(cfg))
-    logger = make_run_logger(config, run_dir, cfg)
-    torch.manual_seed(config.seed)
-    family, data = make_offline_data(config, run_dir)
-    target = pendulum_swing_up_policy(config.prediction.target_viscosity)
-    state = make_run_state(config, family, data, target_policy=target)
-    phases = programs.policy_evaluation(config)  # Plan and Evaluate swapped for a fixed policy
-    trainer = Trainer(phases, state, RunContext(config, family, logger), run_dir)
-    register_progress_hooks(trainer)
-    register_figure_hooks(trainer, run_dir / "figures")
-    register_prediction_hooks(trainer, config)
-    register_hooks_by_path(trainer, config.hooks)
-    results = trainer.train()
+    check_run_config(cfg, config)  # unknown keys, device, budgets, data sizes
+    with RunLock(ensure_writable_dir(config.run_dir)):  # one run per run directory
+        run_dir = prepare_run_dir(config, settings(cfg))
+        logger = make_run_logger(config, run_dir, cfg)
+        torch.manual_seed(config.seed)
+        family, data = make_offline_data(config, run_dir)
+        target = pendulum_swing_up_policy(config.prediction.target_viscosity)
+        state = make_run_state(config, family, data, target_policy=target)
+        phases = programs.policy_evaluation(config)  # Plan and Evaluate swapped for a fixed policy
+        trainer = Trainer(phases, state, RunContext(config, family, logger), run_dir)
+        register_progress_hooks(trainer)
+        register_figure_hooks(trainer, run_dir / "figures")
+        register_prediction_hooks(trainer, config)
+        register_hooks_by_path(trainer, config.hooks)
+        results = trainer.train()
     summary = {
         label: {"return_mae": entry["return_mae"], "return_rmse": entry["return_rmse"]}
         for label, entry in results.get("prediction", {}).items()
