@@ -10,7 +10,7 @@ The largest soft value any policy can reach in the simulation is printed beside 
 reward ≤ 0, the penalty bonus ≤ κ̃·max(−û) (û's last layer reads tanh units), and the entropy
 bonus ≤ α·log(width of the action box) per step.
 
-    python benchmarks/critic_replay.py --task pendulum --seed 3 \
+    python -m benchmarks.critic_replay --task pendulum --seed 3 \
         --run-dir runs/joint/pendulum/seed3 --snapshot it2_snapshot.pt --out replay.json
 
 Without the snapshot file the script makes it: it reruns the run's phases up to
@@ -27,7 +27,6 @@ import argparse
 import json
 import math
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
@@ -35,6 +34,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDictBase
 
+from iwvi.config.hydra import to_run_config
 from iwvi.data import load_dataset
 from iwvi.planning.sac import SACPlanner
 from iwvi.tasks import make_family
@@ -50,8 +50,6 @@ from iwvi.trainers.checkpoint import load_checkpoint
 from iwvi.trainers.state import RunState
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
-sys.path.insert(0, str(RECIPES))
-from common import to_run_config  # noqa: E402  (recipes/ is not a package)
 
 PHASE = "it2/planning"
 SNAPSHOT_AFTER = "it2/penalty"  # the phase before PHASE

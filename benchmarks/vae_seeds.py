@@ -6,7 +6,7 @@ best epoch, the per-task validation NLL at z = μ_m and how far each validation 
 lie outside the training tasks' range (the angle is never wrapped, so a random policy can spin
 a validation pendulum to angles no training task reached).
 
-    python benchmarks/vae_seeds.py --task pendulum --seeds 0,1,2,3,4 [--raw-angles] [--out f.json]
+    python -m benchmarks.vae_seeds --task pendulum --seeds 0,1,2,3,4 [--raw-angles] [--out f.json]
 
 ``--raw-angles`` runs the same fits with ``model.angle_features=false``: the networks of
 SPEC §3, which see the unwrapped angle itself instead of its (sin, cos).
@@ -16,21 +16,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
 
+from benchmarks.vae_fit import per_task_nll
+from iwvi.config.hydra import to_run_config
 from iwvi.data import collect_offline_dataset
 from iwvi.tasks import make_family
 from iwvi.trainers import RunContext, make_run_state, phase_seed
 from iwvi.trainers.phases import FitModel
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
-sys.path.insert(0, str(RECIPES))
-from common import to_run_config  # noqa: E402  (recipes/ is not a package)
-from vae_fit import per_task_nll  # noqa: E402  (run as a script: benchmarks/ is on the path)
 
 
 def outside_fraction(train_state: torch.Tensor, state: torch.Tensor) -> torch.Tensor:

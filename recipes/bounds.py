@@ -18,8 +18,8 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
-from common import to_run_config
 from iwvi.config import eval_kwargs, task_family
+from iwvi.config.hydra import to_run_config
 from iwvi.evaluation.bounds import evaluate_bounds
 from task_choice import check_task_choice
 

@@ -17,8 +17,9 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
-from common import make_run_logger, print_summary, settings, to_run_config
+from common import make_run_logger, print_summary
 from iwvi.config import RunConfig
+from iwvi.config.hydra import settings, to_run_config
 from iwvi.config_checks import check_run_config
 from iwvi.trainers import RunContext, Trainer, make_run_state, programs
 from iwvi.trainers.checkpoint import ensure_writable_dir

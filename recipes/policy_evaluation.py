@@ -24,11 +24,11 @@ from pathlib import Path
 
 import hydra
 import torch
-from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig
 
-from common import make_run_logger, settings, to_run_config
+from common import make_run_logger
 from iwvi.config import PolicyEvaluationRunConfig
+from iwvi.config.hydra import settings, to_run_config
 from iwvi.config_checks import check_run_config
 from iwvi.evaluation.controllers import pendulum_swing_up_policy
 from iwvi.evaluation.figures import (
@@ -47,8 +47,6 @@ from iwvi.trainers.hooks import (
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
 from iwvi.utils.runlock import RunLock
-
-ConfigStore.instance().store(name="policy_evaluation_schema", node=PolicyEvaluationRunConfig)
 
 
 def register_prediction_hooks(trainer: Trainer, config: PolicyEvaluationRunConfig) -> None:

@@ -357,8 +357,9 @@ def test_make_belief_builds_each_registered_kind_with_its_config_options():
 
 
 def test_registry_rejects_unknown_duplicate_and_bad_entries():
+    net = GaussianDynamicsNet(2, 1, 1, hidden=8)
     with pytest.raises(ValueError, match=r"belief.kind='nope'; expected one of \('grid'"):
-        BeliefConfig(kind="nope")
+        make_belief(BeliefConfig(kind="nope"), net, torch.zeros(1), torch.zeros(1), 30)
     with pytest.raises(ValueError, match=r"belief\.kind='nope'"):
         belief_factory("nope")
     with pytest.raises(ValueError, match="already registered"):

@@ -28,6 +28,7 @@ from hypothesis import strategies as st
 from tensordict import LazyStackedTensorDict, TensorDict
 from torchrl.envs.utils import RandomPolicy
 
+import fault_injection
 from iwvi.config import (
     BoundsConfig,
     DataConfig,
@@ -37,22 +38,23 @@ from iwvi.config import (
     PenaltyConfig,
     RatioConfig,
     RunConfig,
+    SACConfig,
 )
+from iwvi.config.hydra import settings as run_settings
+from iwvi.config.hydra import to_run_config
 from iwvi.data import DatasetError, collect_offline_dataset, validate_dataset
 from iwvi.evaluation import evaluate_in_real_bamdp, make_evaluation_env
 from iwvi.evaluation.controllers import pendulum_swing_up_policy
 from iwvi.models import BAMDPModel, ModelConfig
 from iwvi.models.belief import GridBelief
-from iwvi.planning.config import SACConfig
 from iwvi.tasks import CartpoleSwingUp, ViscousPendulum, register_family
-from iwvi.trainers import FitConfig
+from iwvi.trainers import FitConfig, RunContext, Trainer, make_run_state, programs
 from iwvi.trainers import checkpoint as checkpoint_module
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint
 from iwvi.trainers.fitting import EarlyStoppedFitter
+from iwvi.trainers.run_dir import prepare_run_dir
+from joint_opt import run as run_recipe
 from test_trainer import REPO, TINY_OVERRIDES, Interrupt, make_trainer, tiny_config
-
-sys.path.insert(0, str(REPO / "recipes"))
-import common as recipe
 
 CONFIG_DIR = str(REPO / "recipes" / "config")
 TIMING_KEYS = {"seconds", "fit_seconds", "total_seconds", "peak_rss_mb"}
@@ -184,9 +186,7 @@ def test_the_trainer_refuses_a_bad_dataset_before_any_work(data, tmp_path):
     bad = _with(data, "observation", data["observation"].double())
     config = tiny_config()
     with pytest.raises(DatasetError, match="float64"):
-        from iwvi.trainers.joint import JointTrainer
-
-        JointTrainer(config, ViscousPendulum(), bad, tmp_path / "run")
+        make_run_state(config, ViscousPendulum(), bad)
     assert not (tmp_path / "run").exists()
 
 
@@ -400,7 +400,7 @@ def test_recipe_config_errors_come_before_any_work(override, message, tmp_path):
     run_dir = tmp_path / "run"
     cfg = _compose(f"run_dir={run_dir}", override, "logger.backend=none")
     with pytest.raises(ValueError, match=re.escape(message)):
-        recipe.run(cfg)
+        run_recipe(cfg)
     assert not run_dir.exists()  # no run directory, no logger, no data collection
 
 
@@ -437,11 +437,10 @@ def test_fitter_stops_at_a_nan_loss_with_name_and_epoch():
 def test_a_nan_in_a_trainer_fit_is_reported_with_the_phase(phase, tmp_path):
     trainer = make_trainer(tiny_config(), tmp_path)
 
-    def poison(tr, p):
+    def poison(state, p):
         if p.name == phase:
-            module = {"it1/vae": tr.model, "it1/penalty": tr.penalty, "it2/iw0/ratio": tr.ratio}[
-                phase
-            ]
+            modules = {"it1/vae": state.model, "it1/penalty": state.penalty}
+            module = {**modules, "it2/iw0/ratio": state.ratio}[phase]
             with torch.no_grad():
                 next(iter(module.parameters())).fill_(math.nan)
 
@@ -455,10 +454,10 @@ def test_a_nan_in_a_trainer_fit_is_reported_with_the_phase(phase, tmp_path):
 def test_non_finite_model_rollouts_in_planning_are_handled_and_reported(tmp_path):
     trainer = make_trainer(tiny_config(outer=1), tmp_path)
 
-    def blow_up(tr, p):
+    def blow_up(state, p):
         if p.name == "it1/planning":
             with torch.no_grad():
-                tr.model.decoder.out.bias[0] = math.inf
+                state.model.decoder.out.bias[0] = math.inf
 
     def stop(tr, p):
         raise Interrupt
@@ -468,20 +467,20 @@ def test_non_finite_model_rollouts_in_planning_are_handled_and_reported(tmp_path
     with pytest.warns(RuntimeWarning, match=r"it1/planning: \d+ simulated steps .* non-finite"):
         with pytest.raises(Interrupt):
             trainer.train()
-    counts = trainer.results["phases"]["it1/planning"]
+    counts = trainer.state.results["phases"]["it1/planning"]
     assert counts["non_finite_steps"] > 0
     assert counts["diverged_steps"] >= counts["non_finite_steps"]
-    planning = trainer.results["iterations"]["1"]["planning"]
+    planning = trainer.state.results["iterations"]["1"]["planning"]
     assert math.isfinite(planning["reward"])  # SPEC §5: the divergence reward, not NaN
-    assert all(torch.isfinite(v).all() for v in trainer.policy_state.values())
+    assert all(torch.isfinite(v).all() for v in trainer.state.policy_state["policy"].values())
 
 
 def test_a_diverging_sac_is_caught_in_its_phase(tmp_path):
     trainer = make_trainer(tiny_config(outer=1), tmp_path)
 
-    def nan_penalty(tr, p):
+    def nan_penalty(state, p):
         if p.name == "it1/planning":
-            tr.kappa = math.nan  # every simulated reward becomes NaN
+            state.kappa = math.nan  # every simulated reward becomes NaN
 
     trainer.register_op("pre_phase", nan_penalty)
     with warnings.catch_warnings():  # NaN actions also make the model predictions NaN
@@ -493,9 +492,10 @@ def test_a_diverging_sac_is_caught_in_its_phase(tmp_path):
 def test_a_non_finite_real_return_is_caught_in_its_phase(tmp_path):
     trainer = make_trainer(tiny_config(outer=1), tmp_path)
 
-    def nan_policy(tr, p):
+    def nan_policy(state, p):
         if p.name == "it1/evaluation":
-            tr.policy_state = {k: v * math.nan for k, v in tr.policy_state.items()}
+            networks = {k: v * math.nan for k, v in state.policy_state["policy"].items()}
+            state.policy_state = {**state.policy_state, "policy": networks}
 
     trainer.register_op("pre_phase", nan_policy)
     with pytest.raises(
@@ -524,9 +524,9 @@ def test_a_failing_logger_does_not_stop_training(tmp_path, two_stage_reference):
     data = collect_offline_dataset(
         family, config.data.num_tasks, config.data.num_transitions, seed=0
     )
-    from iwvi.trainers.joint import JointTrainer
-
-    trainer = JointTrainer(config, family, data, tmp_path / "run", logger=FailingLogger())
+    state = make_run_state(config, family, data)
+    context = RunContext(config, family, logger=FailingLogger())
+    trainer = Trainer(programs.two_stage(config), state, context, tmp_path / "run")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         results = trainer.train()
@@ -539,22 +539,22 @@ def test_a_truncated_run_checkpoint_is_reported_and_no_phase_runs(tmp_path):
     trainer = make_trainer(tiny_config(outer=1), tmp_path)
     trainer.register_op(
         "post_phase",
-        lambda tr, p: (_ for _ in ()).throw(Interrupt) if p.name == "it1/vae" else None,
+        lambda state, p: (_ for _ in ()).throw(Interrupt) if p.name == "it1/vae" else None,
     )
     with pytest.raises(Interrupt):
         trainer.train()
     ckpt = tmp_path / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:-7])
     resumed = make_trainer(tiny_config(outer=1), tmp_path)
-    before = {k: v.clone() for k, v in resumed.model.state_dict().items()}
+    before = {k: v.clone() for k, v in resumed.state.model.state_dict().items()}
     ran = []
-    resumed.register_op("pre_phase", lambda tr, p: ran.append(p.name))
+    resumed.register_op("pre_phase", lambda state, p: ran.append(p.name))
     with pytest.raises(
         CheckpointError, match=re.escape(f"checkpoint {str(ckpt)!r} is corrupted or truncated")
     ):
         resumed.train()
-    assert ran == [] and resumed.completed == 0
-    assert all(torch.equal(before[k], v) for k, v in resumed.model.state_dict().items())
+    assert ran == [] and resumed.state.completed == 0
+    assert all(torch.equal(before[k], v) for k, v in resumed.state.model.state_dict().items())
 
 
 def test_an_unwritable_run_dir_fails_before_any_phase(tmp_path):
@@ -563,7 +563,7 @@ def test_an_unwritable_run_dir_fails_before_any_phase(tmp_path):
     run_dir = blocker / "run"  # fails for root too (chmod would not)
     trainer = make_trainer(tiny_config(outer=1), run_dir)
     ran = []
-    trainer.register_op("pre_phase", lambda tr, p: ran.append(p.name))
+    trainer.register_op("pre_phase", lambda state, p: ran.append(p.name))
     with pytest.raises(OSError, match=re.escape(f"run directory {str(run_dir)!r} is not writable")):
         trainer.train()
     assert ran == []
@@ -574,7 +574,7 @@ def test_the_recipe_refuses_an_unwritable_run_dir_before_collecting_data(tmp_pat
     blocker.write_text("")
     cfg = _compose(f"run_dir={blocker / 'run'}", "logger.backend=none")
     with pytest.raises(NotADirectoryError, match="is not writable"):
-        recipe.run(cfg)
+        run_recipe(cfg)
 
 
 def test_a_full_disk_fails_naming_the_checkpoint_and_keeps_the_last_one(
@@ -604,20 +604,20 @@ def test_a_full_disk_fails_naming_the_checkpoint_and_keeps_the_last_one(
 
 def test_kill_switch_fires_at_its_hook_and_phase_only(tmp_path, monkeypatch):
     trainer = make_trainer(tiny_config(outer=1), tmp_path)
-    monkeypatch.setenv(recipe.KILL_AT_ENV, "post_planning:it1/planning")
+    monkeypatch.setenv(fault_injection.KILL_AT_ENV, "post_planning:it1/planning")
 
     def fake_kill(pid, sig):
         assert pid == os.getpid() and sig == signal.SIGKILL
         raise Interrupt
 
-    monkeypatch.setattr(recipe.os, "kill", fake_kill)
-    recipe.register_kill_switch(trainer)
+    monkeypatch.setattr(fault_injection.os, "kill", fake_kill)
+    fault_injection.register_kill_switch(trainer)
     with pytest.raises(Interrupt):
         trainer.train()
-    assert trainer.completed == 3  # bounds, it1/vae, it1/penalty; it1/planning was not saved
-    monkeypatch.setenv(recipe.KILL_AT_ENV, "post_planning:it9/planning")
+    assert trainer.state.completed == 3  # bounds, it1/vae, it1/penalty; not it1/planning
+    monkeypatch.setenv(fault_injection.KILL_AT_ENV, "post_planning:it9/planning")
     with pytest.raises(ValueError, match="no phase 'it9/planning'"):
-        recipe.register_kill_switch(trainer)
+        fault_injection.register_kill_switch(trainer)
 
 
 KILL_OVERRIDES = [o for o in TINY_OVERRIDES if not o.startswith("sac.total_transitions")] + [
@@ -637,15 +637,23 @@ def _recipe_cmd(run_dir):
         str(REPO / "recipes" / "joint_opt.py"),
         f"run_dir={run_dir}",
         *KILL_OVERRIDES,
+        "hooks=[fault_injection:register_kill_switch]",
     ]
+
+
+def _kill_env(**extra: str) -> dict[str, str]:
+    """The environment of a recipe run that can import tests/fault_injection.py."""
+    path = os.pathsep.join(filter(None, [str(REPO / "tests"), os.environ.get("PYTHONPATH")]))
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": path, **extra}
+    if fault_injection.KILL_AT_ENV not in extra:
+        env.pop(fault_injection.KILL_AT_ENV, None)
+    return env
 
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("uninterrupted")
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    env.pop(recipe.KILL_AT_ENV, None)
-    subprocess.run(_recipe_cmd(run_dir), env=env, check=True, capture_output=True)
+    subprocess.run(_recipe_cmd(run_dir), env=_kill_env(), check=True, capture_output=True)
     return json.loads((run_dir / "results.json").read_text())
 
 
@@ -654,17 +662,14 @@ def uninterrupted(tmp_path_factory):
 def test_kill_9_in_every_phase_type_then_the_same_command_resumes(
     point, phase, uninterrupted, tmp_path
 ):
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     cmd = _recipe_cmd(tmp_path)
-    killed = subprocess.run(
-        cmd, env={**env, recipe.KILL_AT_ENV: f"{point}:{phase}"}, capture_output=True
-    )
+    kill_at = {fault_injection.KILL_AT_ENV: f"{point}:{phase}"}
+    killed = subprocess.run(cmd, env=_kill_env(**kill_at), capture_output=True)
     assert killed.returncode == -signal.SIGKILL
     state = load_checkpoint(tmp_path / "checkpoint.pt")
     assert state["phase_names"][state["completed"]] == phase  # killed inside it, before its save
     assert not (tmp_path / "results.json").exists()
-    env.pop(recipe.KILL_AT_ENV, None)
-    resumed = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    resumed = subprocess.run(cmd, env=_kill_env(), capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     done = re.findall(r"\[\d+/\d+\] (\S+) done", resumed.stderr)
     assert done == state["phase_names"][state["completed"] :]  # every later phase ran, once
@@ -680,17 +685,17 @@ def test_two_joint_runs_with_one_seed_are_bit_identical(tmp_path):
         trainer = make_trainer(tiny_config(outer=2), tmp_path / name)
         evaluations = []
         trainer.register_op(
-            "post_evaluation", lambda tr, p, ev=evaluations: ev.append(tr.last_evaluation)
+            "post_evaluation", lambda state, p, ev=evaluations: ev.append(state.last_evaluation)
         )
         runs.append((trainer, trainer.train(), evaluations))
     (a, ra, eva), (b, rb, _) = runs
     assert "joint_return" in ra
     assert_same_results(ra, rb)  # every return, curve, κ̃, bound and planning statistic
     for module in ("model", "penalty", "ratio"):
-        sa, sb = getattr(a, module).state_dict(), getattr(b, module).state_dict()
+        sa, sb = getattr(a.state, module).state_dict(), getattr(b.state, module).state_dict()
         assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
-    assert a.policy_state.keys() == b.policy_state.keys()
-    assert all(torch.equal(a.policy_state[k], b.policy_state[k]) for k in a.policy_state)
+    pa, pb = a.state.policy_state["policy"], b.state.policy_state["policy"]
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
     # paired across iterations: the two-stage and the joint policy met the same tasks and starts
     first, last = eva
     assert torch.equal(first.task_params, last.task_params)
@@ -742,21 +747,21 @@ RECIPE_TINY = [o for o in KILL_OVERRIDES if not o.startswith("logger.")] + [
 @pytest.mark.slow
 def test_a_refused_run_leaves_the_earlier_run_untouched(tmp_path):
     run_dir = tmp_path / "run"
-    recipe.run(_compose(f"run_dir={run_dir}", *RECIPE_TINY))
+    run_recipe(_compose(f"run_dir={run_dir}", *RECIPE_TINY))
     before = _tree_digest(run_dir)
     assert {"results.json", "run_config.yaml", "checkpoint.pt"} <= before.keys()
     assert any(k.startswith("offline_data") for k in before)
     for change in ("seed=5", "data.num_tasks=8", "joint.alpha=0.5"):
         with pytest.raises(FileExistsError, match="holds a run with another config"):
-            recipe.run(_compose(f"run_dir={run_dir}", *RECIPE_TINY, change))
+            run_recipe(_compose(f"run_dir={run_dir}", *RECIPE_TINY, change))
         assert _tree_digest(run_dir) == before
 
 
 @pytest.mark.slow
 def test_overwrite_starts_afresh_with_its_own_data(tmp_path):
     run_dir = tmp_path / "run"
-    first = recipe.run(_compose(f"run_dir={run_dir}", *RECIPE_TINY))
-    second = recipe.run(_compose(f"run_dir={run_dir}", *RECIPE_TINY, "seed=5", "overwrite=true"))
+    first = run_recipe(_compose(f"run_dir={run_dir}", *RECIPE_TINY))
+    second = run_recipe(_compose(f"run_dir={run_dir}", *RECIPE_TINY, "seed=5", "overwrite=true"))
     from iwvi.data import load_dataset
 
     data, info = load_dataset(run_dir / "offline_data")
@@ -784,24 +789,22 @@ def test_bounds_recipe_refuses_to_overwrite_earlier_bounds(tmp_path):
 def test_a_run_made_before_a_config_field_existed_is_resumed_not_refused(tmp_path):
     from omegaconf import OmegaConf
 
-    from common import prepare_run_dir, to_run_config
-
     cfg = _compose(f"run_dir={tmp_path}")
-    run_dir = prepare_run_dir(to_run_config(cfg), cfg)
+    run_dir = prepare_run_dir(to_run_config(cfg), run_settings(cfg))
     saved = OmegaConf.load(run_dir / "run_config.yaml")
     del saved.belief["prior"]  # as written by a version without belief.prior
     (run_dir / "run_config.yaml").write_text(OmegaConf.to_yaml(saved))
-    assert recipe.prepare_run_dir(recipe.to_run_config(cfg), cfg) == run_dir
+    assert prepare_run_dir(to_run_config(cfg), run_settings(cfg)) == run_dir
     other = _compose(f"run_dir={tmp_path}", "joint.alpha=0.5")
     with pytest.raises(FileExistsError, match=r"joint.alpha: 0.2 → 0.5"):
-        recipe.prepare_run_dir(recipe.to_run_config(other), other)
+        prepare_run_dir(to_run_config(other), run_settings(other))
 
 
 def test_a_run_made_before_a_behaviour_changing_default_is_refused_unless_asked_for(tmp_path):
     from omegaconf import OmegaConf
 
     cfg = _compose(f"run_dir={tmp_path}")
-    run_dir = recipe.prepare_run_dir(recipe.to_run_config(cfg), cfg)
+    run_dir = prepare_run_dir(to_run_config(cfg), run_settings(cfg))
     saved = OmegaConf.load(run_dir / "run_config.yaml")
     del saved.model["angle_features"]  # as written before commit b9dc89a
     del saved.vae_fit["score_initial"]
@@ -809,8 +812,8 @@ def test_a_run_made_before_a_behaviour_changing_default_is_refused_unless_asked_
     with pytest.raises(
         FileExistsError, match=r"model.angle_features: \(before it existed: False\)"
     ):
-        recipe.prepare_run_dir(recipe.to_run_config(cfg), cfg)
+        prepare_run_dir(to_run_config(cfg), run_settings(cfg))
     old = _compose(
         f"run_dir={tmp_path}", "model.angle_features=false", "vae_fit.score_initial=false"
     )
-    assert recipe.prepare_run_dir(recipe.to_run_config(old), old) == run_dir  # resumes
+    assert prepare_run_dir(to_run_config(old), run_settings(old)) == run_dir  # resumes

@@ -17,10 +17,10 @@ from iwvi.config import (
     PenaltyConfig,
     RatioConfig,
     RunConfig,
+    SACConfig,
 )
 from iwvi.data import collect_offline_dataset
 from iwvi.models import ModelConfig
-from iwvi.planning.config import SACConfig
 from iwvi.tasks import make_family
 from iwvi.trainers import HOOK_POINTS, FitConfig, RunContext, Trainer, make_run_state, programs
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint

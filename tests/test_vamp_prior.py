@@ -6,7 +6,15 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from iwvi.config import BeliefConfig, DataConfig, EvalConfig, JointConfig, PenaltyConfig, RunConfig
+from iwvi.config import (
+    BeliefConfig,
+    DataConfig,
+    EvalConfig,
+    JointConfig,
+    PenaltyConfig,
+    RunConfig,
+    SACConfig,
+)
 from iwvi.data import collect_offline_dataset
 from iwvi.models import (
     GaussianDynamicsNet,
@@ -19,7 +27,6 @@ from iwvi.models import (
     gaussian_log_prob,
 )
 from iwvi.models.belief import gaussian_kl
-from iwvi.planning.config import SACConfig
 from iwvi.tasks import make_family
 from iwvi.trainers import FitConfig, RunContext, Trainer, fit_vamp_prior, make_run_state, programs
 from iwvi.trainers.builders import make_belief

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from iwvi.config import RunConfig
 from iwvi.data.storage import dataset_batch_size
+from iwvi.models.belief import belief_factory
 
 __all__ = [
     "check_budgets",
@@ -38,6 +39,7 @@ def check_run_config(cfg: DictConfig, config: RunConfig) -> None:
     check_known_keys(cfg)
     check_device(config.device)
     check_budgets(config)
+    belief_factory(config.belief.kind)  # the kind is registered (ValueError naming the kinds)
     if config.data.path is not None:
         check_dataset_sizes(config, dataset_batch_size(config.data.path))
 
@@ -125,7 +127,7 @@ def check_budgets(config: RunConfig) -> None:
     planner would never update).
 
     Example:
-        >>> from iwvi.planning.config import SACConfig
+        >>> from iwvi.config.sac import SACConfig
         >>> check_budgets(RunConfig(sac=SACConfig(warmup_transitions=500, total_transitions=500)))
         Traceback (most recent call last):
         ...

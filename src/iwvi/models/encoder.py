@@ -9,11 +9,10 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from iwvi.config.model import AGGREGATIONS
 from iwvi.models.nets import Affine, AngleFeatures, mlp
 
 __all__ = ["AGGREGATIONS", "SetEncoder", "SetEncoderNet", "task_batch"]
-
-AGGREGATIONS = ("sum", "mean", "sqrt")
 
 
 class SetEncoderNet(nn.Module):

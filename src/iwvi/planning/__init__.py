@@ -9,8 +9,8 @@ Example:
     4
 """
 
+from iwvi.config.sac import WARM_START_MODES, SACConfig
 from iwvi.planning.bookkeeping import ObjectiveCheck
-from iwvi.planning.config import WARM_START_MODES, SACConfig
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import (
     ObservationFeatures,

@@ -34,6 +34,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
+from iwvi.config.sac import WARM_START_MODES, SACConfig
 from iwvi.planning.bookkeeping import (
     IterateSelector,
     ObjectiveCheck,
@@ -43,7 +44,6 @@ from iwvi.planning.bookkeeping import (
     load_adam_state,
     load_networks,
 )
-from iwvi.planning.config import WARM_START_MODES, SACConfig
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import action_bounds, make_sac_modules, resolve_angle_dims
 from iwvi.planning.objective import ObjectiveEstimator

@@ -41,9 +41,13 @@ FORMER_BEHAVIOUR = {
         f"{fit}.score_initial": False
         for fit in ("vae_fit", "penalty.fit", "ratio.fit", "belief.prior_fit")
     },
+    "sac.angle_features": False,
+    "sac.check_every": 0,
+    "objective.accept_if_not_worse": False,
 }
 """Fields added with a default that changed what a run does, and the value that gives the
-behaviour of runs saved before they existed (commit b9dc89a). Other added fields default to
+behaviour of runs saved before they existed (the first four: commit b9dc89a; the last three:
+the monotone MM loop). Other added fields default to
 the earlier behaviour."""
 
 

@@ -1,4 +1,4 @@
-"""Typed configuration of the SAC planner (SPEC §6 defaults)."""
+"""Every hyperparameter of the SAC planner (SPEC §6 defaults)."""
 
 from __future__ import annotations
 

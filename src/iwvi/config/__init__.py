@@ -1,0 +1,55 @@
+"""One typed configuration for a run: every hyperparameter with the paper's value as default.
+
+Every config class lives here (fits, model, SAC, the run's sections, the run) with the
+Hydra schema (:mod:`iwvi.config.hydra`); the YAML files under ``recipes/config`` are views of
+these dataclasses, so a typo or a wrong type in an override fails before any work starts.
+The package imports nothing else of iwvi but :mod:`iwvi.utils`, so every layer can read it.
+
+Example:
+    >>> from iwvi.config import RunConfig
+    >>> config = RunConfig()
+    >>> config.sac.gamma, config.model.z_dim, config.preset
+    (0.99, 1, 'default')
+"""
+
+from iwvi.config.fit import FIT_KEEP, VAMP_FIT, FitConfig
+from iwvi.config.model import AGGREGATIONS, ModelConfig
+from iwvi.config.run import PRESETS, PolicyEvaluationRunConfig, RunConfig, eval_kwargs, task_family
+from iwvi.config.sac import WARM_START_MODES, SACConfig
+from iwvi.config.sections import (
+    BeliefConfig,
+    BoundsConfig,
+    DataConfig,
+    EvalConfig,
+    JointConfig,
+    LoggerConfig,
+    ObjectiveConfig,
+    PenaltyConfig,
+    PredictionConfig,
+    RatioConfig,
+)
+
+__all__ = [
+    "AGGREGATIONS",
+    "FIT_KEEP",
+    "PRESETS",
+    "VAMP_FIT",
+    "WARM_START_MODES",
+    "BeliefConfig",
+    "BoundsConfig",
+    "DataConfig",
+    "EvalConfig",
+    "FitConfig",
+    "JointConfig",
+    "LoggerConfig",
+    "ModelConfig",
+    "ObjectiveConfig",
+    "PenaltyConfig",
+    "PolicyEvaluationRunConfig",
+    "PredictionConfig",
+    "RatioConfig",
+    "RunConfig",
+    "SACConfig",
+    "eval_kwargs",
+    "task_family",
+]
