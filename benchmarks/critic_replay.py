@@ -121,7 +121,7 @@ def value_bound(trainer: Trainer, planner: SACPlanner) -> float:
     family = trainer.context.family
     low, high = family.action_low, family.action_high
     entropy = planner.config.alpha * float(torch.log(high - low).sum())
-    gamma = planner.config.gamma
+    gamma = planner.gamma
     return (bonus + entropy) * gamma / (1 - gamma) + entropy
 
 

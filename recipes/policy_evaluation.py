@@ -72,7 +72,7 @@ def register_prediction_hooks(trainer: Trainer, config: PolicyEvaluationRunConfi
             state.target_policy,
             config.prediction.initial_state,
             samples=config.prediction.samples,
-            gamma=config.eval.gamma,
+            gamma=config.gamma,
             seed=config.seed,
             state_bound=state.state_bound,
         )

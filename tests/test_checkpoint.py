@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import torch
 
-from iwvi.trainers import joint as joint_module
+from iwvi.trainers import trainer as trainer_module
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from test_reliability import assert_same_results
 from test_trainer import make_trainer, tiny_config
@@ -60,7 +60,7 @@ def test_a_planted_checkpoint_is_refused_and_runs_nothing(layout, tmp_path):
         (run_dir / "checkpoint.pt.sha256").write_text(digest)
     trainer = make_trainer(tiny_config(outer=1), run_dir)
     ran = []
-    trainer.register_op("pre_phase", lambda tr, p: ran.append(p.name))
+    trainer.register_op("pre_phase", lambda state, p: ran.append(p.name))
     with pytest.raises(CheckpointError, match="was refused: it holds something other than"):
         trainer.train()
     assert not marker.exists() and ran == []
@@ -71,9 +71,9 @@ def test_the_trainer_state_is_data_only_and_round_trips(tmp_path):
     trainer.train()
     state = load_checkpoint(tmp_path / "checkpoint.pt")  # weights_only=True
     assert state["completed"] == len(trainer.phases)
-    assert state["policy_state"].keys() == trainer.policy_state.keys()
-    assert all(torch.equal(v, trainer.policy_state[k]) for k, v in state["policy_state"].items())
-    assert state["results"]["iterations"] == trainer.results["iterations"]
+    saved, live = state["policy_state"]["policy"], trainer.state.policy_state["policy"]
+    assert saved.keys() == live.keys() and all(torch.equal(v, live[k]) for k, v in saved.items())
+    assert state["results"]["iterations"] == trainer.state.results["iterations"]
 
 
 def test_a_value_weights_only_would_refuse_is_refused_at_save_naming_its_key(tmp_path):
@@ -162,7 +162,7 @@ def test_kill_9_inside_trainer_checkpoints_then_resume_gives_the_uninterrupted_r
         delay = rng.uniform(0.0, 0.02)  # after it starts: inside torch.save, write or fsync
 
         def child(run_dir=run_dir, kill_at=kill_at, delay=delay):
-            real, calls = joint_module.save_checkpoint, []
+            real, calls = trainer_module.save_checkpoint, []
 
             def save(state, path):
                 calls.append(path)
@@ -172,7 +172,7 @@ def test_kill_9_inside_trainer_checkpoints_then_resume_gives_the_uninterrupted_r
                 real(state, path)
                 time.sleep(5)  # killed by now, if the write was faster than the timer
 
-            joint_module.save_checkpoint = save
+            trainer_module.save_checkpoint = save
             make_trainer(tiny_config(outer=1), run_dir).train()
 
         pid = _fork(child)

@@ -49,7 +49,6 @@ def test_planner_on_cuda(bf16):
         batch_size=8,
         warmup_transitions=16,
         total_transitions=48,
-        device="cuda",
         bf16=bf16,
     )
     stats = SACPlanner(env, config).train(progress=False)

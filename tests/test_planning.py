@@ -248,9 +248,9 @@ def test_warm_start_copies_actor_and_critics():
     cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=64)
     first = SACPlanner(env, cfg)
     first.train(progress=False)
-    second_cfg = SACConfig(**TINY, seed=1, warmup_transitions=0)
-    second = SACPlanner(env, second_cfg, init_state=first.policy_state())
-    third = SACPlanner(env, SACConfig(**TINY, seed=1))
+    second_cfg = SACConfig(**TINY, warmup_transitions=0)
+    second = SACPlanner(env, second_cfg, init_state=first.policy_state(), seed=1)
+    third = SACPlanner(env, SACConfig(**TINY), seed=1)
     third.load_policy_state(first.policy_state())
     for planner in (second, third):
         for key, value in first.policy_state().items():
@@ -271,7 +271,7 @@ def test_checkpoint_round_trip():
     cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=64)
     planner = SACPlanner(env, cfg)
     planner.train(progress=False)
-    restored = SACPlanner(env, SACConfig(**TINY, seed=3))
+    restored = SACPlanner(env, SACConfig(**TINY), seed=3)
     restored.load_state_dict(planner.state_dict())
     assert (restored.transitions, restored.updates) == (64, 32)
     for (name, a), b in zip(
@@ -304,8 +304,8 @@ def test_deterministic_policy_is_repeatable():
 def test_same_seed_same_parameters(bf16):
     def run(seed):
         env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
-        cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=80, seed=seed, bf16=bf16)
-        planner = SACPlanner(env, cfg)
+        cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=80, bf16=bf16)
+        planner = SACPlanner(env, cfg, seed=seed)
         planner.train(progress=False)
         return planner.policy_state()
 
@@ -319,7 +319,6 @@ def test_same_seed_same_parameters(bf16):
     ("field", "value"),
     [
         ("batch_size", 0),
-        ("gamma", 1.5),
         ("tau", 0.0),
         ("alpha", -0.2),
         ("utd_ratio", 0),

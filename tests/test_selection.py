@@ -136,8 +136,8 @@ def test_check_every_zero_is_off():
 
 def trained(seed=0, **overrides):
     env = TaskFamilyEnv(ViscousPendulum(), [2])
-    cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=64, seed=seed, **overrides)
-    planner = SACPlanner(env, cfg)
+    cfg = SACConfig(**TINY, warmup_transitions=32, total_transitions=64, **overrides)
+    planner = SACPlanner(env, cfg, seed=seed)
     planner.train(progress=False)
     return planner
 
@@ -159,8 +159,9 @@ def test_warm_start_modes():
     warm = SACPlanner(env, SACConfig(**TINY), init_state=full)
     assert warm.optimizer.state_dict()["state"] == {}  # "warm": networks only
 
-    cold = SACPlanner(env, SACConfig(**TINY, seed=5, warm_start="cold_critic"), init_state=full)
-    fresh = SACPlanner(env, SACConfig(**TINY, seed=5))
+    cold_cfg = SACConfig(**TINY, warm_start="cold_critic")
+    cold = SACPlanner(env, cold_cfg, init_state=full, seed=5)
+    fresh = SACPlanner(env, SACConfig(**TINY), seed=5)
     for key, value in cold.policy_state().items():
         ref = first.policy_state() if key.startswith("actor") else fresh.policy_state()
         torch.testing.assert_close(value, ref[key], rtol=0, atol=0, msg=key)

@@ -8,7 +8,7 @@ The package imports nothing else of iwvi but :mod:`iwvi.utils`, so every layer c
 Example:
     >>> from iwvi.config import RunConfig
     >>> config = RunConfig()
-    >>> config.sac.gamma, config.model.z_dim, config.preset
+    >>> config.gamma, config.model.z_dim, config.preset
     (0.99, 1, 'default')
 """
 

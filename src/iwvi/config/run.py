@@ -46,7 +46,10 @@ class RunConfig:
     seed: int = 0
     """seeds data collection, every fit, planning and evaluation"""
     device: str = "cpu"
-    """torch device of every model and env"""
+    """torch device of every model, env and replay buffer"""
+    gamma: float = 0.99
+    """γ of the BAMDP: SAC's soft Bellman target, the occupancy data's stopping (1 − γ),
+    κ̃ (eq. 13), the objective J and the evaluation's discounted return"""
     run_dir: str = "runs/${name}/${task}/seed${seed}"
     """artefacts, checkpoints and logs; a rerun of the same command resumes here"""
     overwrite: bool = False
@@ -66,8 +69,8 @@ class RunConfig:
     penalty: PenaltyConfig = field(default_factory=PenaltyConfig)
     ratio: RatioConfig = field(default_factory=RatioConfig)
     sac: SACConfig = field(default_factory=lambda: SACConfig(num_envs=8, angle_features=True))
-    """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates; the
-    trainer runs it on ``device`` (``sac.device`` is for the planner used on its own)"""
+    """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates; its
+    γ, device and seed are the run's (``gamma``, ``device``, and a seed drawn per phase)"""
     joint: JointConfig = field(default_factory=JointConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -77,6 +80,7 @@ class RunConfig:
     def __post_init__(self) -> None:
         from iwvi.tasks.registry import available_families, family_class
 
+        check_field(self, "gamma", 0 < self.gamma < 1, "in (0, 1)")
         check_field(self, "preset", self.preset in PRESETS, f"one of {PRESETS}")
 
         families = available_families()
@@ -133,7 +137,7 @@ def eval_kwargs(config: RunConfig, device=None) -> dict:
     return {
         "num_tasks": config.eval.num_tasks,
         "seed": config.seed + config.eval.seed_offset,
-        "gamma": config.eval.gamma,
+        "gamma": config.gamma,
         "device": device if device is not None else config.device,
     }
 

@@ -31,8 +31,6 @@ class SACConfig:
     """Adam learning rate of the actor."""
     critic_lr: float = 3e-4
     """Adam learning rate of the twin Q-networks."""
-    gamma: float = 0.99
-    """Discount factor of the soft Bellman target."""
     tau: float = 0.005
     """Polyak rate of the target Q-networks (``SoftUpdate``): target ← (1-τ)·target + τ·online."""
     alpha: float = 0.2
@@ -59,10 +57,6 @@ class SACConfig:
     where the device multiplies it natively (:func:`~iwvi.planning.native_bf16`: AMX or
     AVX512-BF16 CPUs, ≈1.35× faster there; a CPU without them emulates it, ≈3× slower than
     float32), else float32. ``False`` reproduces ``SACLoss``'s float32 gradients to rounding."""
-    device: str = "cpu"
-    """Device of the networks and of the replay buffer."""
-    seed: int = 0
-    """Seeds torch's global RNG (network init, exploration, replay sampling) and the env."""
     log_interval: int = 1_000
     """Transitions between two logging points (one host sync each)."""
     check_every: int | None = 5_000
@@ -87,7 +81,6 @@ class SACConfig:
         check_field(
             self, "hidden", len(self.hidden) > 0 and min(self.hidden) > 0, "positive widths"
         )
-        check_field(self, "gamma", 0 <= self.gamma <= 1, "in [0, 1]")
         check_field(self, "tau", 0 < self.tau <= 1, "in (0, 1]")
         check_field(self, "warmup_transitions", self.warmup_transitions >= 0, ">= 0")
         if self.buffer_size is not None:

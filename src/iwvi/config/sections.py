@@ -219,12 +219,9 @@ class EvalConfig:
     """freshly sampled tasks"""
     seed_offset: int = 10_000
     """evaluation tasks are drawn with seed + seed_offset (paired across methods)"""
-    gamma: float = 0.99
-    """discount of the reported return"""
 
     def __post_init__(self) -> None:
         check_field(self, "num_tasks", self.num_tasks >= 1, ">= 1")
-        check_field(self, "gamma", 0 < self.gamma <= 1, "in (0, 1]")
 
 
 @dataclass

@@ -169,15 +169,6 @@ class SimulationBAMDPEnv(EnvBase):
     def _set_seed(self, seed: int | None) -> None:
         self.rng.manual_seed(int(seed) if seed is not None else torch.seed())
 
-    def set_penalty(
-        self, penalty: TensorDictModuleBase | None, coef: float, shift: float | None = None
-    ) -> None:
-        """Plugs in (or removes) the penalty module and its coefficient κ̃ (and, when given,
-        the ``penalty_shift``)."""
-        self.penalty, self.penalty_coef = penalty, float(coef)
-        if shift is not None:
-            self.penalty_shift = float(shift)
-
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         bs, dev = self.batch_size, self.device
         if self.task_assignment is not None:

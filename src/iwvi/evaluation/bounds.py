@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import torch
@@ -20,11 +19,17 @@ ORACLE_OBS_KEYS = ("observation", "task_params")
 
 
 def train_oracle(
-    family: TaskFamily, sac: SACConfig, progress: bool = True, logger=None, device="cpu"
+    family: TaskFamily,
+    sac: SACConfig,
+    progress: bool = True,
+    logger=None,
+    device="cpu",
+    gamma: float = 0.99,
+    seed: int = 0,
 ) -> SACPlanner:
     """SAC in the real task family with the true parameters appended to the state."""
     env = TaskFamilyEnv(family, batch_size=[sac.num_envs or 1], device=device)
-    planner = SACPlanner(env, sac, obs_keys=ORACLE_OBS_KEYS, logger=logger)
+    planner = SACPlanner(env, sac, obs_keys=ORACLE_OBS_KEYS, logger=logger, gamma=gamma, seed=seed)
     planner.train(progress=progress)
     return planner
 
@@ -55,7 +60,7 @@ def evaluate_bounds(
         policy = RandomPolicy(env.action_spec)
         bounds["random"] = evaluate_in_real_bamdp(family, policy, **eval_kwargs).summary()
     if oracle_sac is not None:
-        sac = dataclasses.replace(oracle_sac, seed=int(torch.randint(2**31 - 1, ())))
-        oracle = train_oracle(family, sac, progress=progress, device=device)
+        seed, gamma = int(torch.randint(2**31 - 1, ())), eval_kwargs.get("gamma", 0.99)
+        oracle = train_oracle(family, oracle_sac, progress, device=device, gamma=gamma, seed=seed)
         bounds["oracle"] = evaluate_in_real_bamdp(family, oracle.policy, **eval_kwargs).summary()
     return bounds

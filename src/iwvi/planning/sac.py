@@ -60,7 +60,7 @@ class SACPlanner:
 
     Args:
         env: a TorchRL env with ``batch_size == [B]`` and a bounded action spec.
-        config: hyperparameters; ``config.seed`` seeds torch's global RNG and the env here.
+        config: hyperparameters.
         obs_keys: observation entries the policy and critics read (concatenated).
         logger: optional TorchRL logger for losses, rewards and episode returns.
         init_state: a :meth:`policy_state` or :meth:`warm_start_state` to warm-start from
@@ -70,6 +70,9 @@ class SACPlanner:
         angle_dims: angle columns of the concatenated observation for
             ``config.angle_features``; ``None``: ``env.family.angle_dims`` (which index the
             first observation key, the state).
+        gamma: the discount of the soft Bellman target (the BAMDP's γ).
+        seed: seeds torch's global RNG (network init, exploration, replay sampling) and
+            the env. The networks and the replay buffer live on ``env.device``.
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
@@ -92,6 +95,9 @@ class SACPlanner:
         objective: ObjectiveEstimator | None = None,
         log_prefix: str = "sac",
         angle_dims: Sequence[int] | None = None,
+        *,
+        gamma: float = 0.99,
+        seed: int = 0,
     ) -> None:
         config = config if config is not None else SACConfig()
         if env.batch_dims != 1:
@@ -104,11 +110,12 @@ class SACPlanner:
         self.objective, self.log_prefix = objective, log_prefix
         self.obs_keys = list(obs_keys)
         self.num_envs = env.batch_size[0]
-        self.device = torch.device(config.device)
-        if env.device is not None and torch.device(env.device) != self.device:
-            raise ValueError(f"env.device={env.device} but config.device={config.device!r}")
-        torch.manual_seed(config.seed)
-        env.set_seed(config.seed)
+        if not 0 <= gamma <= 1:
+            raise ValueError(f"gamma={gamma}; expected in [0, 1]")
+        self.gamma = float(gamma)
+        self.device = torch.device(env.device if env.device is not None else "cpu")
+        torch.manual_seed(seed)
+        env.set_seed(seed)
 
         nets = make_sac_modules(
             env,
@@ -129,7 +136,7 @@ class SACPlanner:
             fixed_alpha=True,
             action_spec=env.action_spec_unbatched,
         )
-        self.loss_module.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
+        self.loss_module.make_value_estimator(ValueEstimators.TD0, gamma=self.gamma)
         self.target_updater = SoftUpdate(self.loss_module, tau=config.tau)
         fused = config.update == "fused"
         self.optimizer = torch.optim.Adam(
@@ -150,7 +157,7 @@ class SACPlanner:
         low, high = action_bounds(env.action_spec)
         make_fused = FusedSACGradients.from_sac_loss
         self._fused = (
-            make_fused(self.loss_module, low, high, config.gamma, self.bf16) if fused else None
+            make_fused(self.loss_module, low, high, self.gamma, self.bf16) if fused else None
         )
         self.replay_buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_capacity, device=self.device)

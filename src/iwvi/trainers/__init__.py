@@ -17,7 +17,7 @@ from iwvi.trainers.context import (
     make_run_state,
 )
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitConfig, FitResult
-from iwvi.trainers.model_fit import encode_tasks, fit_vae
+from iwvi.trainers.model_fit import fit_vae
 from iwvi.trainers.prior_fit import VampPriorLoss, fit_belief_prior, fit_vamp_prior
 from iwvi.trainers.state import BeliefPrior, RunState
 from iwvi.trainers.trainer import HOOK_POINTS, Trainer, phase_seed
@@ -33,7 +33,6 @@ __all__ = [
     "RunState",
     "Trainer",
     "VampPriorLoss",
-    "encode_tasks",
     "fit_belief_prior",
     "fit_vae",
     "fit_vamp_prior",

@@ -8,7 +8,6 @@ user may replace, ``belief(state)`` (the online belief updater) and
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -196,7 +195,7 @@ class RunContext:
         config = self.config.objective
         tasks = stratified_tasks(config.episodes, state.task_loc.shape[0], self.device)
         env = self.simulation_env(state, config.episodes, task_assignment=tasks)
-        return ObjectiveEstimator(env, self.config.sac.gamma, seed=config.seed + self.config.seed)
+        return ObjectiveEstimator(env, self.config.gamma, seed=config.seed + self.config.seed)
 
     def default_planner(
         self, state: RunState, init_state: dict | None, seed: int, log_prefix: str = "sac"
@@ -204,7 +203,7 @@ class RunContext:
         """SAC of ``config.sac`` in the penalised simulation BAMDP, warm-started from
         ``init_state`` (``sac.warm_start`` says what is copied) and, with
         ``sac.check_every``, returning its best iterate by J."""
-        sac = dataclasses.replace(self.config.sac, seed=seed, device=str(self.device))
+        sac = self.config.sac
         env = self.simulation_env(state, sac.num_envs or 1)
         objective = self.objective(state) if sac.check_every else None
         planner = SACPlanner(
@@ -214,6 +213,8 @@ class RunContext:
             logger=self.logger,
             objective=objective,
             log_prefix=log_prefix,
+            gamma=self.config.gamma,
+            seed=seed,
         )
         if init_state is not None:
             planner.warm_start(init_state)

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import torch
 from tensordict import TensorDictBase
 
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.objectives.elbo import ELBOLoss
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitConfig, FitResult
 
-__all__ = ["encode_tasks", "fit_vae"]
+__all__ = ["fit_vae"]
 
 
 def fit_vae(
@@ -45,9 +44,3 @@ def fit_vae(
     loss = ELBOLoss(model, kl_weight=kl_weight, weight_key=weight_key)
     fitter = EarlyStoppedFitter(model, loss, config, name=name, logger=logger, progress=progress)
     return fitter.fit(train, valid)
-
-
-@torch.no_grad()
-def encode_tasks(model: BAMDPModel, data: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(μ_m, log σ²_m)`` of every task of ``data`` (no gradient)."""
-    return model.encode(data)

@@ -91,7 +91,7 @@ def update_kappa(state: RunState, context: RunContext, name: str) -> None:
         weight=state.ratio_weight,
         kl_weight=kl_weight[config.penalty.model_loss_kl],
     )
-    state.kappa = kappa(loss, state.h_min, config.penalty.c, config.sac.gamma)
+    state.kappa = kappa(loss, state.h_min, config.penalty.c, config.gamma)
     context.log_scalar(name, state.kappa, state.completed)
     context.log_scalar(f"{name}_model_loss", float(loss), state.completed)
     context.log_scalar(f"{name}_h_min", state.h_min, state.completed)

@@ -101,7 +101,7 @@ class FitRatio(Phase):
             context.belief(state),
             context.policy(state),
             num_transitions=config.data.num_transitions,
-            gamma=config.sac.gamma,
+            gamma=config.gamma,
             oversample=config.ratio.oversample,
             state_bound=state.state_bound,
             seed=int(torch.randint(2**31 - 1, ())),

@@ -180,9 +180,7 @@ class Bounds(Phase):
         oracle = None
         if config.bounds.oracle:
             oracle = dataclasses.replace(
-                config.sac,
-                total_transitions=config.bounds.oracle_transitions,
-                device=str(context.device),
+                config.sac, total_transitions=config.bounds.oracle_transitions
             )
         state.results["bounds"] = evaluate_bounds(
             context.family,
