@@ -8,7 +8,6 @@ model:
   angle_features: false            # row "angle inputs of the model"
   normalize_encoder_inputs: false  # row "encoder input normalisation"
 ratio:
-  occupancy_scheme: episodes       # row "simulated occupancy D̂_m"
   standardize_inputs: false        # row "inputs of ŵ and û"
   fit:
     keep: last                     # row "epoch a fit keeps"

@@ -138,9 +138,10 @@ class RatioConfig:
     whole episodes until > oversample × N samples, N kept"""
     fit: FitConfig = field(default_factory=FitConfig)
     """optimisation of ŵ"""
-    occupancy_scheme: str = "window"
-    """simulated data: window (one horizon-long window per sub-env, restarts included) or
-    episodes (restarted episodes cut at the horizon, the authors' code)"""
+    occupancy_scheme: str = "episodes"
+    """simulated data: episodes (restarted episodes cut at the horizon, the authors' code:
+    unbiased for the truncated discounted occupancy) or window (one horizon-long window per
+    sub-env, restarts included: biased towards early steps)"""
     occupancy_envs: int | None = None
     """sub-envs per task of the episodes scheme (None: oversample)"""
     standardize_inputs: bool = True
