@@ -1,0 +1,63 @@
+"""The presets: every line of preset=paper names its row of docs/deviations.md, and the
+recipe prints and validates each preset."""
+
+import re
+import subprocess
+import sys
+
+import yaml
+from hydra import compose, initialize_config_dir
+
+from iwvi.config.hydra import to_run_config
+from test_trainer import REPO
+
+PRESETS = REPO / "recipes" / "config" / "preset"
+
+
+def leaves(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out |= leaves(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def test_every_paper_preset_line_names_an_existing_row_of_the_deviations_table():
+    text = (PRESETS / "paper.yaml").read_text()
+    deviations = (REPO / "docs" / "deviations.md").read_text()
+    rows = set(re.findall(r"^\| ([^|]+?) \|", deviations, flags=re.M))
+    settings = [line for line in text.splitlines() if re.match(r"\s+\w+: \S", line)]
+    assert settings
+    for line in settings:
+        row = re.search(r'# row "([^"]+)"', line)
+        assert row, f"paper.yaml: {line.strip()!r} names no row of docs/deviations.md"
+        assert row.group(1) in rows, f"docs/deviations.md has no row {row.group(1)!r}"
+
+
+def test_each_preset_composes_to_a_valid_config_and_paper_differs_only_where_listed():
+    with initialize_config_dir(config_dir=str(REPO / "recipes" / "config"), version_base="1.3"):
+        default = to_run_config(compose("joint_opt"))
+        paper = to_run_config(compose("joint_opt", overrides=["preset=paper"]))
+    assert (default.preset, paper.preset) == ("default", "paper")
+    listed = leaves(yaml.safe_load((PRESETS / "paper.yaml").read_text()))
+    for dotted, value in listed.items():
+        obj = paper
+        for part in dotted.split("."):
+            obj = getattr(obj, part)
+        assert obj == value or dotted == "run_dir", dotted
+    assert paper.run_dir == "runs/joint/paper/pendulum/seed0"
+    assert default.sac.check_every and not paper.sac.check_every
+
+
+def test_the_recipe_prints_the_paper_preset():
+    out = subprocess.run(
+        [sys.executable, str(REPO / "recipes" / "joint_opt.py"), "preset=paper", "--cfg", "job"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    job = yaml.safe_load(out.stdout)
+    assert job["preset"] == "paper" and job["joint"]["final_ratio_refit"] is True
+    assert job["sac"]["warm_start"] == "warm_optimizer" and job["model"]["angle_features"] is False
