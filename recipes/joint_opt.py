@@ -11,6 +11,8 @@ same command resumes after the last finished phase), figures/*.png and the logs.
 
 from __future__ import annotations
 
+import logging
+import os
 from collections.abc import Callable
 
 import hydra
@@ -34,10 +36,19 @@ from iwvi.utils import summary_scalars
 from iwvi.utils.runlock import RunLock
 from task_choice import check_task_choice
 
+log = logging.getLogger(__name__)
+
 
 def run(cfg: DictConfig, program: Callable[[RunConfig], list[Phase]] = programs.joint) -> dict:
     """config → run directory and logger → data → components → phases → trainer.train()."""
     torch.set_num_threads(1)
+    # in Hydra's job log: what a launcher's worker process runs with (docs/performance.md)
+    log.info(
+        "threads: torch %d, OMP_NUM_THREADS=%s, pid %d",
+        torch.get_num_threads(),
+        os.environ.get("OMP_NUM_THREADS"),
+        os.getpid(),
+    )
     check_task_choice()  # a command that removed the task config must not run the pendulum
     config = to_run_config(cfg)  # typed and checked before any work
     check_run_config(cfg, config)  # unknown keys, device, budgets, data sizes
