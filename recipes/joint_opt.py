@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 from collections.abc import Callable
 
 import hydra
@@ -34,7 +35,7 @@ from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
 from iwvi.utils import summary_scalars
 from iwvi.utils.runlock import RunLock
-from task_choice import check_task_choice
+from task_choice import check_task_choice, task_family_alias
 
 log = logging.getLogger(__name__)
 
@@ -76,4 +77,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    sys.argv = task_family_alias(sys.argv)  # task.family=X is family=X
     main()

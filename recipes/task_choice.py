@@ -47,3 +47,33 @@ def check_task_choice(choices: dict | None = None, overrides: list[str] | None =
         f"NAME one of {available_task_configs()} (recipes/config/task/), e.g. task=pendulum, "
         "or task=custom family=my_module:MyFamily for your own family"
     )
+
+
+def task_family_alias(argv: list[str]) -> list[str]:
+    """``argv`` with ``task.family=X`` spelled as ``family=X`` (``task`` is the task config's
+    name, a string, so Hydra cannot set a field inside it); any other ``task.<key>=`` is an
+    error naming what was given and what to write instead.
+
+    Example:
+        >>> task_family_alias(["joint_opt.py", "task=custom", "task.family=mod:Cls"])
+        ['joint_opt.py', 'task=custom', 'family=mod:Cls']
+        >>> task_family_alias(["joint_opt.py", "task.z_dim=2"])  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: task.z_dim=2: task is the task config's name ...
+    """
+    out = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        bare = key.lstrip("+~")
+        if sep and bare == "task.family":
+            out.append(f"family={value}")
+        elif sep and bare.startswith("task."):
+            raise ValueError(
+                f"{arg}: task is the task config's name (one of {available_task_configs()}), "
+                "not a section; set model sizes under model.*, and your own family with "
+                "task=custom family=module:Class (or task.family=module:Class)"
+            )
+        else:
+            out.append(arg)
+    return out

@@ -7,11 +7,14 @@ It is the first iteration of the joint run, composed the same way (recipes/joint
 
 from __future__ import annotations
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
 from iwvi.trainers import programs
 from joint_opt import run
+from task_choice import task_family_alias
 
 
 @hydra.main(config_path="config", config_name="two_stage", version_base="1.3")
@@ -20,4 +23,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    sys.argv = task_family_alias(sys.argv)  # task.family=X is family=X
     main()

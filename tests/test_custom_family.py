@@ -372,6 +372,9 @@ def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
                 summary.update(values)
     assert ids == {run_id}  # the resumed job continued the same wandb run
     assert {"it1/vae/train_loss", "it1/eval/return", "it2/eval/return"} <= history
+    # the planner's curves, one chart per planning phase, and its objective checks
+    for it in ("it1", "it2"):
+        assert {f"{it}/sac/loss_qvalue", f"{it}/sac/objective"} <= history
     assert {"bounds/random", "two_stage_return", "joint_return", "paired_difference"} <= set(
         summary
     )
@@ -386,6 +389,7 @@ def test_unresolvable_tasks_fail_at_once_from_the_command_line(tmp_path):
     for overrides, fragments in (
         (["~task", "+task=unknown"], ["no task config is selected", "'custom'", "'pendulum'"]),
         (["task=custom", "family=no.such:Thing"], ["family='no.such:Thing'", "no module 'no'"]),
+        (["task=custom", "task.family=no.such:Thing"], ["family='no.such:Thing'", "no module"]),
     ):
         out = subprocess.run(
             job + overrides, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120
