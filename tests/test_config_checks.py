@@ -6,11 +6,12 @@ import re
 
 import pytest
 
+from iwvi.config.hydra import to_run_config
 from iwvi.config_checks import check_device, check_run_config
 from iwvi.data import collect_offline_dataset, save_dataset
 from iwvi.tasks import ViscousPendulum
+from joint_opt import run as run_recipe
 from test_dataset_safety import compose_joint
-from test_reliability import recipe
 from test_trainer import TINY_OVERRIDES
 
 CASES = {
@@ -55,13 +56,13 @@ def test_each_bad_config_is_named_before_the_run_directory_exists(case, dataset_
     data = [f"data.path={dataset_path}"] if "data.path" in case else []
     cfg = compose_joint(f"run_dir={run_dir}", *TINY_OVERRIDES, *data, *overrides)
     with pytest.raises(ValueError, match=re.escape(message)):
-        recipe.run(cfg)
+        run_recipe(cfg)
     assert not run_dir.exists()  # no run directory, no logger, no data collection
 
 
 def test_a_dataset_of_the_configured_sizes_passes(dataset_path, tmp_path):
     cfg = compose_joint(f"run_dir={tmp_path}", *TINY_OVERRIDES, f"data.path={dataset_path}")
-    check_run_config(cfg, recipe.to_run_config(cfg))  # no error
+    check_run_config(cfg, to_run_config(cfg))  # no error
 
 
 def test_a_cpu_device_is_accepted_in_every_spelling():

@@ -16,8 +16,9 @@ from hydra import compose, initialize_config_dir
 
 from iwvi.data import DatasetError, collect_offline_dataset, load_dataset, save_dataset
 from iwvi.tasks import ViscousPendulum
+from joint_opt import run as run_recipe
 from test_checkpoint import Payload
-from test_reliability import CONFIG_DIR, recipe
+from test_reliability import CONFIG_DIR
 from test_trainer import TINY_OVERRIDES
 
 
@@ -70,7 +71,7 @@ def test_a_planted_pickled_field_is_refused_and_runs_nothing(data, tmp_path):
     overrides = [*TINY_OVERRIDES, "logger.backend=none"]
     cfg = compose_joint(f"run_dir={tmp_path / 'run'}", f"data.path={path}", *overrides)
     with pytest.raises(DatasetError, match="key 'evil' is not a plain tensor"):
-        recipe.run(cfg)
+        run_recipe(cfg)
     assert not marker.exists()
 
 

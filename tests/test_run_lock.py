@@ -12,8 +12,8 @@ import time
 import pytest
 
 from iwvi.utils.runlock import LOCK_FILE, RunLock, RunLockedError
+from joint_opt import run as run_recipe
 from test_dataset_safety import compose_joint
-from test_reliability import recipe
 from test_trainer import REPO, TINY_OVERRIDES
 
 
@@ -33,7 +33,7 @@ def test_a_second_run_stops_at_once_naming_the_holder_and_a_kill_releases_it(tmp
         cfg = compose_joint(f"run_dir={run_dir}", *TINY_OVERRIDES, "logger.backend=none")
         start = time.perf_counter()
         with pytest.raises(RunLockedError, match=re.escape(f"(pid {holder})")):
-            recipe.run(cfg)
+            run_recipe(cfg)
         assert time.perf_counter() - start < 5  # at once: no data, no phase
         assert sorted(p.name for p in run_dir.iterdir()) == [LOCK_FILE]  # nothing written
         assert os.waitpid(holder, os.WNOHANG) == (0, 0)  # the holder is unharmed
