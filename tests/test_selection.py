@@ -237,3 +237,16 @@ def test_log_prefix_and_no_nan_in_the_progress_bar(tmp_path, capsys):
     for name in ("loss_qvalue", "objective", "objective_stderr", "objective_kept"):
         assert any(path.endswith(f"it1/sac/{name}.csv") for path in logged), (name, logged)
     assert not any("episode_return" in path for path in logged)
+
+
+def test_angle_features_are_a_no_op_for_a_family_without_angles():
+    from iwvi.planning.modules import resolve_angle_dims
+
+    class NoAngles(ViscousPendulum):
+        angle_dims = ()
+
+    env = TaskFamilyEnv(NoAngles(), [2])
+    assert resolve_angle_dims(env, True) == ()
+    cfg = SACConfig(**TINY, warmup_transitions=8, total_transitions=16, angle_features=True)
+    planner = SACPlanner(env, cfg)
+    assert planner.features is None and planner.train(progress=False)["transitions"] == 16

@@ -250,7 +250,8 @@ def resolve_angle_dims(
     """The angle columns the SAC networks read as :class:`ObservationFeatures`.
 
     ``()`` when ``enabled`` is false; else ``angle_dims``, or (``None``) the env's
-    ``family.angle_dims``, which index the first observation key (the state).
+    ``family.angle_dims``, which index the first observation key (the state); a family with
+    no angles gives ``()`` (the networks read the raw observation).
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, CartpoleSwingUp
@@ -267,6 +268,4 @@ def resolve_angle_dims(
         if family is None:
             raise ValueError("angle_features=True needs angle_dims or an env with a .family")
         angle_dims = family.angle_dims
-    if not angle_dims:
-        raise ValueError("angle_features=True but there are no angle dims")
     return tuple(angle_dims)
