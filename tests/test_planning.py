@@ -3,7 +3,8 @@ import math
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, ValueEstimators
 from torchrl.record.loggers import CSVLogger
@@ -230,17 +231,57 @@ def test_truncation_is_stored_as_done_not_terminated(tmp_path):
     assert {"reward", "episode_return", "updates"} <= logged
 
 
+class CountdownEnv(EnvBase):
+    """Observation: steps since reset; reward 1 per step; sub-env ``i`` ends after ``i + 1``."""
+
+    def __init__(self, batch: int) -> None:
+        super().__init__(batch_size=torch.Size([batch]))
+        self.observation_spec = Composite(observation=Unbounded(shape=(batch, 1)), shape=[batch])
+        self.action_spec = Bounded(-1.0, 1.0, shape=(batch, 1))
+        self.reward_spec = Unbounded(shape=(batch, 1))
+        flag = Categorical(2, shape=(batch, 1), dtype=torch.bool)
+        self.full_done_spec = Composite(
+            done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=[batch]
+        )
+        self.length = torch.arange(1, batch + 1).unsqueeze(-1)
+
+    def _set_seed(self, seed):
+        pass
+
+    def _reset(self, tensordict=None, **kwargs):
+        zeros = torch.zeros(self.batch_size[0], 1, dtype=torch.bool)
+        return TensorDict(
+            observation=torch.zeros(self.batch_size[0], 1),
+            done=zeros,
+            terminated=zeros.clone(),
+            truncated=zeros.clone(),
+            batch_size=self.batch_size,
+        )
+
+    def _step(self, tensordict):
+        t = tensordict["observation"] + 1
+        end = t >= self.length
+        return TensorDict(
+            observation=t,
+            reward=torch.ones_like(t),
+            done=end,
+            terminated=end.clone(),
+            truncated=torch.zeros_like(end),
+            batch_size=self.batch_size,
+        )
+
+
 def test_partial_resets_keep_running_envs():
-    """Only the envs whose episode ended are reset; the others carry on."""
-    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[3])
-    cfg = SACConfig(**TINY, warmup_transitions=30, total_transitions=30, buffer_size=64)
-    planner = SACPlanner(env, cfg)
-    planner.train(progress=False)
-    planner._td["step_count"][0] = ViscousPendulum.horizon - 1
-    planner.train(3, progress=False)
-    assert planner._td["step_count"].squeeze(-1).tolist() == [0, 11, 11]
-    last = planner.replay_buffer[30:33]
-    assert last["next", "done"].squeeze(-1).tolist() == [True, False, False]
+    """Only the envs whose episode ended are reset; the others carry on; the returns of
+    episodes of different lengths are averaged over the episodes that ended."""
+    cfg = SACConfig(**TINY, warmup_transitions=36, total_transitions=36)
+    planner = SACPlanner(CountdownEnv(3), cfg)
+    stats = planner.train(progress=False)  # 12 steps: 12 + 6 + 4 episodes of 1, 2, 3 steps
+    obs = planner.replay_buffer[:]["observation"].reshape(12, 3)
+    assert obs[:, 0].tolist() == [0.0] * 12
+    assert obs[:, 1].tolist() == [0.0, 1.0] * 6
+    assert obs[:, 2].tolist() == [0.0, 1.0, 2.0] * 4
+    assert stats["episode_return"] == pytest.approx((12 * 1 + 6 * 2 + 4 * 3) / 22)
 
 
 def test_warm_start_copies_actor_and_critics():

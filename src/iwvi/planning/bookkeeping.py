@@ -1,5 +1,6 @@
-"""The planner's bookkeeping: running means of the logged quantities, the checks of the
-objective with the best iterate of a planning phase, and copying states in and out."""
+"""The planner's bookkeeping: running means of the logged quantities and the returns of the
+finished episodes, the checks of the objective with the best iterate of a planning phase, and
+copying states in and out."""
 
 from __future__ import annotations
 
@@ -9,12 +10,14 @@ from typing import Any, NamedTuple
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 
 __all__ = [
     "IterateSelector",
     "ObjectiveCheck",
     "RunningSums",
     "clone_state",
+    "finished_episodes",
     "finite",
     "load_adam_state",
     "load_networks",
@@ -162,6 +165,25 @@ class RunningSums:
             value = self.losses.get(key)
             out[key] = value.item() / self.updates if value is not None else nan
         return out
+
+
+def finished_episodes(
+    td: TensorDictBase, return_key: NestedKey = ("next", "episode_reward")
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sum and count (device tensors) of the returns of the episodes that ended at this step,
+    read from a running return (TorchRL's ``RewardSum``) where ``("next", "done")``.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = TensorDict(
+        ...     {"next": {"episode_reward": torch.tensor([[3.0], [1.0], [-2.0]]),
+        ...               "done": torch.tensor([[True], [False], [True]])}}, batch_size=[3])
+        >>> finished_episodes(td)
+        (tensor(1.), tensor(2))
+    """
+    done = td.get(("next", "done")).reshape(-1)
+    returns = td.get(return_key).reshape(-1)
+    return (returns * done).sum(), done.sum()
 
 
 def finite(scalars: Mapping[str, float]) -> dict[str, float]:

@@ -1,8 +1,12 @@
 """Soft actor-critic planning in a batched TorchRL env (the simulation BAMDP, or a real one).
 
-The planner collects with the current stochastic policy (uniform random actions during the
-warm-up), stores transitions in a TorchRL replay buffer and takes ``B × utd_ratio`` gradient
-steps after every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``.
+The planner collects with TorchRL's :class:`~torchrl.collectors.Collector` (one env step of
+``B`` transitions per batch; the current stochastic policy, uniform random actions during the
+warm-up via ``init_random_frames``) on the env wrapped in ``RewardSum`` (the episode returns),
+stores transitions in a TorchRL replay buffer and takes ``B × utd_ratio`` gradient steps after
+every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``. The env counts
+its own steps and truncates at the horizon (no ``StepCounter``). The collector costs ≈ 1% of a
+planning iteration more than a hand loop (``python -m benchmarks.bench_collector``).
 Targets bootstrap through truncation (the horizon) but not through termination (e.g. the
 simulation's divergence), because both update paths read ``("next", "terminated")``.
 
@@ -20,14 +24,16 @@ random streams, so the training trajectory is the same with or without them.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+import weakref
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, RewardSum, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
@@ -40,6 +46,7 @@ from iwvi.planning.bookkeeping import (
     ObjectiveCheck,
     RunningSums,
     clone_state,
+    finished_episodes,
     finite,
     load_adam_state,
     load_networks,
@@ -51,6 +58,7 @@ from iwvi.planning.objective import ObjectiveEstimator
 __all__ = ["SACPlanner"]
 
 _ACTION = "action"
+_RETURN = "episode_reward"  # RewardSum's default out key: the running return
 _ACTOR = "actor_network_params."
 _NETWORKS = (_ACTOR, "qvalue_network_params.", "target_qvalue_network_params.")
 
@@ -172,8 +180,8 @@ class SACPlanner:
         ]
         self.transitions = 0
         self.updates = 0
-        self._td: TensorDictBase | None = None
-        self._episode_return = torch.zeros(self.num_envs, device=self.device)
+        self._batches: Iterator[TensorDictBase] | None = None
+        self._stop_collector: weakref.finalize | None = None
         self._warm = False
         self.checks: list[ObjectiveCheck] = []
         """The objective checks of the last :meth:`train` call (empty without checks)."""
@@ -251,11 +259,15 @@ class SACPlanner:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restores a :meth:`state_dict` checkpoint."""
+        """Restores a :meth:`state_dict` checkpoint (collection restarts: fresh episodes,
+        random actions while the restored count is in the warm-up)."""
         self.loss_module.load_state_dict(state["networks"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.transitions, self.updates = int(state["transitions"]), int(state["updates"])
         self._warm = True
+        if self._stop_collector is not None:
+            self._stop_collector()
+            self._batches = self._stop_collector = None
 
     def train(
         self, total_transitions: int | None = None, progress: bool = True
@@ -288,11 +300,11 @@ class SACPlanner:
         with tqdm(total=total, disable=not progress, desc=desc, unit="tr", mininterval=2.0) as bar:
             while self.transitions < stop:
                 warmup = self.transitions < self.config.warmup_transitions
-                td = self._collect(random_actions=warmup)
+                td = self._collect()  # random actions while warmup
                 ready = len(self.replay_buffer) >= self.config.batch_size
                 learn = ready and not warmup
                 losses = self.update(self.num_envs * self.config.utd_ratio) if learn else {}
-                finished = self._finished(td)
+                finished = finished_episodes(td, ("next", _RETURN))
                 for acc in (sums, window):
                     acc.add_step(td, finished, losses)
                 bar.update(self.num_envs)
@@ -340,27 +352,36 @@ class SACPlanner:
         }
 
     # -- one env step and its updates -------------------------------------------------------
-    @torch.no_grad()
-    def _collect(self, random_actions: bool) -> TensorDictBase:
-        td = self._td if self._td is not None else self.env.reset()
-        if random_actions:
-            td = self.env.rand_action(td)
-        else:
-            with set_exploration_type(ExplorationType.RANDOM):
-                td = self.policy(td)
-        td, self._td = self.env.step_and_maybe_reset(td)
-        transitions = td.select(*self._keys)
-        self.replay_buffer.extend(transitions)
-        self.transitions += self.num_envs
-        return transitions
+    def _collector(self) -> Iterator[TensorDictBase]:
+        """Batches of one env step (``[B, 1]``) from a TorchRL collector that starts here.
 
-    def _finished(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Sum and count of the returns of the episodes that ended at this step."""
-        self._episode_return += td.get(("next", "reward")).squeeze(-1)
-        done = td.get(("next", "done")).squeeze(-1)
-        finished = (self._episode_return * done).sum(), done.sum()
-        self._episode_return.masked_fill_(done, 0.0)
-        return finished
+        Random actions until ``config.warmup_transitions`` (counted from the planner's
+        transitions so far). No device arguments (``storing_device`` would cast and
+        synchronise every step), no trajectory ids (their update tests ``done.any()`` on
+        the host every step), and the env is never closed by the collector.
+        """
+        warmup = max(self.config.warmup_transitions - self.transitions, 0)
+        collector = Collector(
+            TransformedEnv(self.env, RewardSum()),
+            self.policy,
+            frames_per_batch=self.num_envs,
+            total_frames=-1,
+            init_random_frames=-(-warmup // self.num_envs) * self.num_envs,
+            exploration_type=ExplorationType.RANDOM,
+            track_traj_ids=False,
+            auto_register_policy_transforms=False,
+        )
+        self._stop_collector = weakref.finalize(self, collector.shutdown, close_env=False)
+        return iter(collector)
+
+    def _collect(self) -> TensorDictBase:
+        """One env step: stores its ``B`` transitions and returns them (with the returns)."""
+        if self._batches is None:
+            self._batches = self._collector()
+        td = next(self._batches).reshape(-1)
+        self.replay_buffer.extend(td.select(*self._keys))
+        self.transitions += self.num_envs
+        return td
 
     def update(self, num_updates: int = 1) -> dict[str, torch.Tensor]:
         """Takes ``num_updates`` gradient steps on fresh replay samples (one draw for all).
