@@ -23,6 +23,7 @@ from benchmarks.common import print_table, write_json
 SUITES = {
     "sim_env": ("benchmarks.bench_sim_env", [], ["--batches", "1,256", "--brute-force-steps", "3"]),
     "sac": ("benchmarks.bench_sac", [], ["--quick"]),
+    "collector": ("benchmarks.bench_collector", [], ["--rounds", "2", "--steps", "10"]),
     "objective": ("benchmarks.bench_objective", [], ["--transitions", "192", "--episodes", "32"]),
     "fit": ("benchmarks.bench_fit", [], ["--epochs", "2"]),
     "eval": ("benchmarks.bench_eval", [], ["--loop-tasks", "2"]),

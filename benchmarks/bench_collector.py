@@ -15,10 +15,11 @@ and the returns of the episodes it finished summed:
   update tests ``done.any()`` every step: a host sync on an accelerator).
 
 ``StepCounter`` is not used: the simulation env counts steps and truncates at the horizon
-itself. Then one full planning iteration (:meth:`SACPlanner.train` on B transitions: the
-hand-loop collection and its ``B × utd_ratio`` fused SAC updates) is timed, and each
-collector's extra time per env step over the hand loop is stated as a share of it. Blocks
-are interleaved across variants and the best block (thread time) is kept.
+itself. A planning iteration is one env step of the hand loop plus its ``B × utd_ratio``
+fused SAC updates (:meth:`SACPlanner.update`, the default path), and each collector's extra
+time per env step over the hand loop is stated as a share of it. :meth:`SACPlanner.train`
+per env step (collection, now by the collector, updates and bookkeeping) is printed beside
+it. Blocks are interleaved across variants and the best block (thread time) is kept.
 
     python -m benchmarks.bench_collector [--rounds 5 --steps 40 --iterations 8]
 """
@@ -104,6 +105,7 @@ def collector_step(env: EnvBase, policy, reward_sum: bool, **options) -> Callabl
         total_frames=-1,
         init_random_frames=0,
         exploration_type=ExplorationType.RANDOM,
+        auto_register_policy_transforms=False,
         **options,
     )
     batches = iter(collector)
@@ -141,11 +143,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
             sim_env(model, NUM_ENVS), policy, True, track_traj_ids=False
         ),
     }
-    for step in steps.values():  # warm up
+    for step in steps.values():  # warm-up calls
         for _ in range(3):
             step()
     best = dict.fromkeys(steps, float("inf"))
-    iteration = float("inf")
+    updates = train = float("inf")
     for _ in range(args.rounds):
         for name, step in steps.items():
             start = time.thread_time()
@@ -153,10 +155,19 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
                 step()
             best[name] = min(best[name], (time.thread_time() - start) / args.steps)
         start = time.thread_time()
+        for _ in range(args.iterations):
+            planner.update(NUM_ENVS * cfg.utd_ratio)
+        updates = min(updates, (time.thread_time() - start) / args.iterations)
+        start = time.thread_time()
         planner.train(NUM_ENVS * args.iterations, progress=False)
-        iteration = min(iteration, (time.thread_time() - start) / args.iterations)
+        train = min(train, (time.thread_time() - start) / args.iterations)
     hand = best[HAND]
-    out: dict[str, float] = {"iteration_ms": 1e3 * iteration, "updates_per_step": NUM_ENVS}
+    iteration = hand + updates
+    out: dict[str, float] = {
+        "iteration_ms": 1e3 * iteration,
+        "updates_ms": 1e3 * updates,
+        "train_ms_per_step": 1e3 * train,
+    }
     rows = []
     for name, seconds in best.items():
         share = (seconds - hand) / iteration
@@ -173,9 +184,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         )
     print(
         f"\ncollection on the simulation BAMDP, B = {NUM_ENVS}, 256x256 policy, one thread; "
-        f"planning iteration (collect + {NUM_ENVS} fused SAC updates): {1e3 * iteration:.1f} ms"
+        f"planning iteration = hand-loop step + {NUM_ENVS} fused SAC updates "
+        f"({1e3 * updates:.1f} ms) = {1e3 * iteration:.1f} ms"
     )
     print_table(rows, list(rows[0]))
+    print(f"SACPlanner.train (collector) per env step: {1e3 * train:.1f} ms")
     return out
 
 

@@ -323,6 +323,8 @@ def test_checkpoint_round_trip():
         torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
     state = restored.optimizer.state_dict()["state"]
     assert len(state) == len(planner.optimizer.state_dict()["state"]) > 0
+    planner.load_state_dict(restored.state_dict())  # a running collection restarts
+    assert planner.train(8, progress=False)["transitions"] == 72
 
 
 def test_deterministic_policy_is_repeatable():

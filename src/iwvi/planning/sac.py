@@ -1,12 +1,9 @@
 """Soft actor-critic planning in a batched TorchRL env (the simulation BAMDP, or a real one).
 
-The planner collects with TorchRL's :class:`~torchrl.collectors.Collector` (one env step of
-``B`` transitions per batch; the current stochastic policy, uniform random actions during the
-warm-up via ``init_random_frames``) on the env wrapped in ``RewardSum`` (the episode returns),
+The planner collects with TorchRL's ``Collector`` and ``RewardSum`` (a
+:class:`~iwvi.planning.collection.StepCollector`; uniform random actions during the warm-up),
 stores transitions in a TorchRL replay buffer and takes ``B × utd_ratio`` gradient steps after
-every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``. The env counts
-its own steps and truncates at the horizon (no ``StepCounter``). The collector costs ≈ 1% of a
-planning iteration more than a hand loop (``python -m benchmarks.bench_collector``).
+every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``.
 Targets bootstrap through truncation (the horizon) but not through termination (e.g. the
 simulation's divergence), because both update paths read ``("next", "terminated")``.
 
@@ -24,17 +21,14 @@ random streams, so the training trajectory is the same with or without them.
 from __future__ import annotations
 
 import time
-import weakref
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.envs import EnvBase, RewardSum, TransformedEnv
-from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 from torchrl.record.loggers import Logger
@@ -51,6 +45,7 @@ from iwvi.planning.bookkeeping import (
     load_adam_state,
     load_networks,
 )
+from iwvi.planning.collection import StepCollector
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import action_bounds, make_sac_modules, resolve_angle_dims
 from iwvi.planning.objective import ObjectiveEstimator
@@ -58,7 +53,6 @@ from iwvi.planning.objective import ObjectiveEstimator
 __all__ = ["SACPlanner"]
 
 _ACTION = "action"
-_RETURN = "episode_reward"  # RewardSum's default out key: the running return
 _ACTOR = "actor_network_params."
 _NETWORKS = (_ACTOR, "qvalue_network_params.", "target_qvalue_network_params.")
 
@@ -180,8 +174,7 @@ class SACPlanner:
         ]
         self.transitions = 0
         self.updates = 0
-        self._batches: Iterator[TensorDictBase] | None = None
-        self._stop_collector: weakref.finalize | None = None
+        self._steps: StepCollector | None = None
         self._warm = False
         self.checks: list[ObjectiveCheck] = []
         """The objective checks of the last :meth:`train` call (empty without checks)."""
@@ -259,15 +252,14 @@ class SACPlanner:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restores a :meth:`state_dict` checkpoint (collection restarts: fresh episodes,
-        random actions while the restored count is in the warm-up)."""
+        """Restores a :meth:`state_dict` checkpoint (collection restarts with new episodes)."""
         self.loss_module.load_state_dict(state["networks"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.transitions, self.updates = int(state["transitions"]), int(state["updates"])
         self._warm = True
-        if self._stop_collector is not None:
-            self._stop_collector()
-            self._batches = self._stop_collector = None
+        if self._steps is not None:
+            self._steps.close()
+            self._steps = None
 
     def train(
         self, total_transitions: int | None = None, progress: bool = True
@@ -304,7 +296,7 @@ class SACPlanner:
                 ready = len(self.replay_buffer) >= self.config.batch_size
                 learn = ready and not warmup
                 losses = self.update(self.num_envs * self.config.utd_ratio) if learn else {}
-                finished = finished_episodes(td, ("next", _RETURN))
+                finished = finished_episodes(td, StepCollector.return_key)
                 for acc in (sums, window):
                     acc.add_step(td, finished, losses)
                 bar.update(self.num_envs)
@@ -352,33 +344,12 @@ class SACPlanner:
         }
 
     # -- one env step and its updates -------------------------------------------------------
-    def _collector(self) -> Iterator[TensorDictBase]:
-        """Batches of one env step (``[B, 1]``) from a TorchRL collector that starts here.
-
-        Random actions until ``config.warmup_transitions`` (counted from the planner's
-        transitions so far). No device arguments (``storing_device`` would cast and
-        synchronise every step), no trajectory ids (their update tests ``done.any()`` on
-        the host every step), and the env is never closed by the collector.
-        """
-        warmup = max(self.config.warmup_transitions - self.transitions, 0)
-        collector = Collector(
-            TransformedEnv(self.env, RewardSum()),
-            self.policy,
-            frames_per_batch=self.num_envs,
-            total_frames=-1,
-            init_random_frames=-(-warmup // self.num_envs) * self.num_envs,
-            exploration_type=ExplorationType.RANDOM,
-            track_traj_ids=False,
-            auto_register_policy_transforms=False,
-        )
-        self._stop_collector = weakref.finalize(self, collector.shutdown, close_env=False)
-        return iter(collector)
-
     def _collect(self) -> TensorDictBase:
         """One env step: stores its ``B`` transitions and returns them (with the returns)."""
-        if self._batches is None:
-            self._batches = self._collector()
-        td = next(self._batches).reshape(-1)
+        if self._steps is None:
+            warmup = self.config.warmup_transitions - self.transitions
+            self._steps = StepCollector(self.env, self.policy, random_transitions=warmup)
+        td = self._steps.step()
         self.replay_buffer.extend(td.select(*self._keys))
         self.transitions += self.num_envs
         return td

@@ -1,0 +1,78 @@
+"""The planner's collection: TorchRL's ``Collector`` yielding one env step at a time.
+
+``python -m benchmarks.bench_collector`` measures it against a hand loop (policy,
+``env.step_and_maybe_reset``, returns summed by hand): about 2 ms more per step of 8
+simulation envs on the 2-core CPU without AMX, ≈ 1% of a planning iteration (the step and
+its 8 fused SAC updates), so the planner uses the collector (SPEC: TorchRL components).
+"""
+
+from __future__ import annotations
+
+import weakref
+
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase, RewardSum, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+__all__ = ["StepCollector"]
+
+
+class StepCollector:
+    """Batches of one env step (``B`` transitions, ``[B]``) from a ``Collector`` on the env
+    wrapped in ``RewardSum`` (the running return, at :attr:`return_key`).
+
+    The policy explores (``ExplorationType.RANDOM``) after ``random_transitions`` transitions
+    of uniform random actions (``init_random_frames``, rounded up to whole steps). The env
+    counts its own steps and truncates at its horizon (no ``StepCounter``). No device
+    arguments (a ``storing_device`` casts and synchronises every step), no trajectory ids
+    (their update tests ``done.any()`` on the host every step), and the env is never closed
+    by the collector (:meth:`close`, or when this object is collected).
+
+    Args:
+        env: a TorchRL env with ``batch_size == [B]``.
+        policy: the acting policy (its parameters are used in place, not copied).
+        random_transitions: uniform random transitions before the policy acts.
+
+    Example:
+        >>> from torchrl.collectors import RandomPolicy
+        >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+        >>> env = TaskFamilyEnv(ViscousPendulum(), batch_size=[4])
+        >>> steps = StepCollector(env, RandomPolicy(env.action_spec), random_transitions=8)
+        >>> td = steps.step()
+        >>> td.shape, td[StepCollector.return_key].shape
+        (torch.Size([4]), torch.Size([4, 1]))
+        >>> steps.close()
+    """
+
+    return_key = ("next", "episode_reward")
+    """Where a step's running episode return is (``RewardSum``'s default key)."""
+
+    def __init__(
+        self, env: EnvBase, policy: TensorDictModuleBase, random_transitions: int = 0
+    ) -> None:
+        num_envs = env.batch_size.numel()
+        random_frames = -(-max(random_transitions, 0) // num_envs) * num_envs
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            # the collector tries the policy once: no draw from the exploration stream
+            collector = Collector(
+                TransformedEnv(env, RewardSum()),
+                policy,
+                frames_per_batch=num_envs,
+                total_frames=-1,
+                init_random_frames=random_frames,
+                exploration_type=ExplorationType.RANDOM,
+                track_traj_ids=False,
+                auto_register_policy_transforms=False,
+            )
+        self._batches = iter(collector)
+        self._stop = weakref.finalize(self, collector.shutdown, close_env=False)
+
+    def step(self) -> TensorDictBase:
+        """The next env step's transitions (with ``("next", "episode_reward")``)."""
+        return next(self._batches).reshape(-1)
+
+    def close(self) -> None:
+        """Stops the collector (the env stays open)."""
+        self._stop()
