@@ -3,7 +3,7 @@
 ``python -m benchmarks.bench_collector`` measures it against a hand loop (policy,
 ``env.step_and_maybe_reset``, returns summed by hand): about 2 ms more per step of 8
 simulation envs on the 2-core CPU without AMX, ≈ 1% of a planning iteration (the step and
-its 8 fused SAC updates), so the planner uses the collector (SPEC: TorchRL components).
+its 8 fused SAC updates), so the planner uses it (a hand loop would stay only above 5%).
 """
 
 from __future__ import annotations
