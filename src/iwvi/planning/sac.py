@@ -1,8 +1,9 @@
 """Soft actor-critic planning in a batched TorchRL env (the simulation BAMDP, or a real one).
 
-The planner collects with the current stochastic policy (uniform random actions during the
-warm-up), stores transitions in a TorchRL replay buffer and takes ``B × utd_ratio`` gradient
-steps after every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``.
+The planner collects with TorchRL's ``Collector`` and ``RewardSum`` (a
+:class:`~iwvi.planning.collection.StepCollector`; uniform random actions during the warm-up),
+stores transitions in a TorchRL replay buffer and takes ``B × utd_ratio`` gradient steps after
+every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``.
 Targets bootstrap through truncation (the horizon) but not through termination (e.g. the
 simulation's divergence), because both update paths read ``("next", "terminated")``.
 
@@ -28,7 +29,6 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 from torchrl.record.loggers import Logger
@@ -40,10 +40,12 @@ from iwvi.planning.bookkeeping import (
     ObjectiveCheck,
     RunningSums,
     clone_state,
+    finished_episodes,
     finite,
     load_adam_state,
     load_networks,
 )
+from iwvi.planning.collection import StepCollector
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import action_bounds, make_sac_modules, resolve_angle_dims
 from iwvi.planning.objective import ObjectiveEstimator
@@ -172,8 +174,7 @@ class SACPlanner:
         ]
         self.transitions = 0
         self.updates = 0
-        self._td: TensorDictBase | None = None
-        self._episode_return = torch.zeros(self.num_envs, device=self.device)
+        self._steps: StepCollector | None = None
         self._warm = False
         self.checks: list[ObjectiveCheck] = []
         """The objective checks of the last :meth:`train` call (empty without checks)."""
@@ -251,11 +252,14 @@ class SACPlanner:
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restores a :meth:`state_dict` checkpoint."""
+        """Restores a :meth:`state_dict` checkpoint (collection restarts with new episodes)."""
         self.loss_module.load_state_dict(state["networks"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.transitions, self.updates = int(state["transitions"]), int(state["updates"])
         self._warm = True
+        if self._steps is not None:
+            self._steps.close()
+            self._steps = None
 
     def train(
         self, total_transitions: int | None = None, progress: bool = True
@@ -288,11 +292,11 @@ class SACPlanner:
         with tqdm(total=total, disable=not progress, desc=desc, unit="tr", mininterval=2.0) as bar:
             while self.transitions < stop:
                 warmup = self.transitions < self.config.warmup_transitions
-                td = self._collect(random_actions=warmup)
+                td = self._collect()  # random actions while warmup
                 ready = len(self.replay_buffer) >= self.config.batch_size
                 learn = ready and not warmup
                 losses = self.update(self.num_envs * self.config.utd_ratio) if learn else {}
-                finished = self._finished(td)
+                finished = finished_episodes(td, StepCollector.return_key)
                 for acc in (sums, window):
                     acc.add_step(td, finished, losses)
                 bar.update(self.num_envs)
@@ -340,27 +344,15 @@ class SACPlanner:
         }
 
     # -- one env step and its updates -------------------------------------------------------
-    @torch.no_grad()
-    def _collect(self, random_actions: bool) -> TensorDictBase:
-        td = self._td if self._td is not None else self.env.reset()
-        if random_actions:
-            td = self.env.rand_action(td)
-        else:
-            with set_exploration_type(ExplorationType.RANDOM):
-                td = self.policy(td)
-        td, self._td = self.env.step_and_maybe_reset(td)
-        transitions = td.select(*self._keys)
-        self.replay_buffer.extend(transitions)
+    def _collect(self) -> TensorDictBase:
+        """One env step: stores its ``B`` transitions and returns them (with the returns)."""
+        if self._steps is None:
+            warmup = self.config.warmup_transitions - self.transitions
+            self._steps = StepCollector(self.env, self.policy, random_transitions=warmup)
+        td = self._steps.step()
+        self.replay_buffer.extend(td.select(*self._keys))
         self.transitions += self.num_envs
-        return transitions
-
-    def _finished(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        """Sum and count of the returns of the episodes that ended at this step."""
-        self._episode_return += td.get(("next", "reward")).squeeze(-1)
-        done = td.get(("next", "done")).squeeze(-1)
-        finished = (self._episode_return * done).sum(), done.sum()
-        self._episode_return.masked_fill_(done, 0.0)
-        return finished
+        return td
 
     def update(self, num_updates: int = 1) -> dict[str, torch.Tensor]:
         """Takes ``num_updates`` gradient steps on fresh replay samples (one draw for all).
