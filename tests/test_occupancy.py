@@ -4,7 +4,7 @@ import pytest
 import torch
 from tensordict.nn import TensorDictModule
 
-from iwvi.data.simulated import collect_simulated_occupancy
+from iwvi.envs.occupancy import collect_simulated_occupancy
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.tasks import ViscousPendulum

@@ -16,14 +16,12 @@ from iwvi.data.offline import (
     save_dataset,
     split_tasks,
 )
-from iwvi.data.simulated import collect_simulated_occupancy
 from iwvi.data.validate import DatasetError, OfflineKeys, validate_dataset
 
 __all__ = [
     "DatasetError",
     "OfflineKeys",
     "collect_offline_dataset",
-    "collect_simulated_occupancy",
     "describe_dataset",
     "load_dataset",
     "save_dataset",

@@ -1,6 +1,13 @@
-"""The simulation BAMDP as a TorchRL environment, and the online-belief transform."""
+"""The simulation BAMDP as a TorchRL environment, the online-belief transform, and the
+simulated occupancy data of Algorithm 3."""
 
 from iwvi.envs.belief_transform import BeliefTransform
+from iwvi.envs.occupancy import collect_simulated_occupancy
 from iwvi.envs.simulation import SimulationBAMDPEnv, offline_state_bound
 
-__all__ = ["BeliefTransform", "SimulationBAMDPEnv", "offline_state_bound"]
+__all__ = [
+    "BeliefTransform",
+    "SimulationBAMDPEnv",
+    "collect_simulated_occupancy",
+    "offline_state_bound",
+]

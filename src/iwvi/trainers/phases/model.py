@@ -9,7 +9,7 @@ from typing import ClassVar
 import torch
 from tensordict import TensorDict
 
-from iwvi.data.simulated import collect_simulated_occupancy
+from iwvi.envs.occupancy import collect_simulated_occupancy
 from iwvi.objectives.ratio import DensityRatioLoss
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
