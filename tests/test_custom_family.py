@@ -253,7 +253,9 @@ def test_an_installed_entry_point_is_a_family_name(tmp_path, monkeypatch):
 
 
 # -- logger: summary scalars and the kept wandb run id -----------------------------------------
-def test_summary_scalars_go_to_the_wandb_summary_and_resumes_keep_the_run_id(tmp_path):
+def test_summary_scalars_go_to_the_wandb_summary_and_resumes_keep_the_run_id(tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "disabled")  # the environment's mode wins over mode=
+
     class Run:
         summary: dict
 
@@ -333,7 +335,10 @@ def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
     assert set(files) == {"puck.py", "make_puck_data.py"}
     for name, code in files.items():
         (tmp_path / name).write_text(code)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
+    # a wandb run of this test process leaves WANDB_* variables (its service) that would
+    # capture the job's runs: the job starts from a clean wandb environment
+    env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB_")}
+    env |= {"OMP_NUM_THREADS": "1", "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     run = lambda *cmd, **kw: subprocess.run(  # noqa: E731
         [sys.executable, *cmd], cwd=tmp_path, capture_output=True, text=True, **kw
     )
