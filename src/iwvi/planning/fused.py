@@ -231,7 +231,9 @@ class FusedSACGradients:
         log_alpha: log of the (fixed) entropy temperature.
         gamma: discount factor.
         bf16: run the hidden-layer matmuls (forward and backward) in bfloat16.
-        scale_shift, scale_min, scale_lb: the actor's std mapping (see above).
+        scale_shift: shift of the actor's std mapping (see above).
+        scale_min: floor of the actor's std mapping.
+        scale_lb: lower bound of the actor's std mapping.
 
     Example:
         >>> from iwvi.planning import action_bounds, make_sac_modules

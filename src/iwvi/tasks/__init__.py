@@ -1,6 +1,6 @@
 """Task families (real BAMDPs) as batched torch dynamics, TorchRL and gymnasium envs.
 
-Importing :mod:`iwvi` (or this package) registers the gymnasium ids.
+Importing ``iwvi`` (or this package) registers the gymnasium ids.
 
 Example:
     >>> import gymnasium as gym

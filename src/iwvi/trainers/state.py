@@ -32,7 +32,7 @@ class BeliefPrior:
 class RunState:
     """What a run has learned so far; each phase reads some fields and writes others.
 
-    The phases of :mod:`iwvi.trainers.phases` say in their docstrings which fields they
+    The phases of ``iwvi.trainers.phases`` say in their docstrings which fields they
     read and write. Hooks receive this object (read it; write only ``results``).
     :meth:`state_dict` holds only tensors, numbers, strings, lists and dicts, so a
     checkpoint loads with ``torch.load(..., weights_only=True)``.
