@@ -208,17 +208,15 @@ class _MLP:
 class FusedSACGradients:
     """Writes the SAC actor and critic gradients of one batch into the parameters' ``.grad``.
 
-    The contract is the tensors and hyperparameters passed in (nothing is read from a loss
-    module): the losses are those of ``SACLoss(num_qvalue_nets=2, loss_function="l2",
-    fixed_alpha=True)`` without a value network, for
+    It reads only the tensors and hyperparameters passed in: the losses of ``SACLoss(
+    num_qvalue_nets=2, loss_function="l2", fixed_alpha=True)`` (no value network), for
 
     - an actor: a ReLU MLP ``obs → [loc, raw]`` (``2 × action_dim`` outputs) whose std is
       ``max(softplus(raw + scale_shift) + scale_min, scale_lb)``, its action
       ``mid + half·tanh(loc + std·ε)`` over ``[action_low, action_high]`` (the actor of
       :func:`~iwvi.planning.modules.make_sac_modules`, with its default constants);
-    - twin ReLU-MLP critics ``[obs, action] → Q`` and their targets, each layer's weight and
-      bias stacked over the two networks (``[2, out, in]``, ``[2, out]``), as in
-      ``SACLoss.qvalue_network_params``.
+    - twin ReLU-MLP critics ``[obs, action] → Q`` and their targets, each layer stacked over
+      the two networks (``[2, out, in]``, ``[2, out]``), as ``SACLoss.qvalue_network_params``.
 
     The parameter tensors are used in place; :meth:`from_sac_loss` takes a ``SACLoss``'s.
 
