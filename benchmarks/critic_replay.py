@@ -134,7 +134,7 @@ def replay(args: argparse.Namespace) -> dict:
     planner = context.planner(state, init, int(torch.randint(2**31 - 1, ())))  # as the run
     if args.fresh_critic:
         actor = {k: v for k, v in state.policy_state.items() if k.startswith("actor_network")}
-        planner.load_policy_state({**planner.policy_state(), **actor})
+        planner.warm_start({**planner.policy_state(), **actor}, mode="warm")
     storage, reference, rows = planner.replay_buffer.storage, None, []
     while planner.transitions < args.transitions:
         stats = planner.train(1000, progress=False)

@@ -292,7 +292,7 @@ def test_warm_start_copies_actor_and_critics():
     second_cfg = SACConfig(**TINY, warmup_transitions=0)
     second = SACPlanner(env, second_cfg, init_state=first.policy_state(), seed=1)
     third = SACPlanner(env, SACConfig(**TINY), seed=1)
-    third.load_policy_state(first.policy_state())
+    third.warm_start(first.policy_state(), mode="warm")
     for planner in (second, third):
         for key, value in first.policy_state().items():
             torch.testing.assert_close(planner.policy_state()[key], value, rtol=0, atol=0)

@@ -56,6 +56,9 @@ class RunConfig:
     """allow starting afresh in a run_dir that holds another config's artefacts"""
     progress: bool = True
     """tqdm bars"""
+    checkpoint_every: int = 10_000
+    """transitions between the checkpoints a planning phase writes while it runs (a killed
+    run resumes inside that phase); 0: checkpoints only between phases"""
     preset: str = "default"
     """which preset the run's settings started from: ``default`` (this project's choices)
     or ``paper`` (the paper's and the authors' code's; ``recipes/config/preset/``)"""
@@ -82,6 +85,7 @@ class RunConfig:
 
         check_field(self, "gamma", 0 < self.gamma < 1, "in (0, 1)")
         check_field(self, "preset", self.preset in PRESETS, f"one of {PRESETS}")
+        check_field(self, "checkpoint_every", self.checkpoint_every >= 0, ">= 0")
 
         families = available_families()
         if self.task == "custom":

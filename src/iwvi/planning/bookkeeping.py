@@ -12,7 +12,10 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from iwvi.config.sac import WARM_START_MODES
+
 __all__ = [
+    "NETWORK_PREFIXES",
     "IterateSelector",
     "ObjectiveCheck",
     "RunningSums",
@@ -21,7 +24,14 @@ __all__ = [
     "finite",
     "load_adam_state",
     "load_networks",
+    "load_warm_start",
 ]
+
+
+ACTOR_PREFIX = "actor_network_params."
+"""Where the actor's entries are in a TorchRL ``SACLoss`` state dict."""
+NETWORK_PREFIXES = (ACTOR_PREFIX, "qvalue_network_params.", "target_qvalue_network_params.")
+"""The entries of a ``SACLoss`` state dict that make a policy state (actor, critics, targets)."""
 
 
 def clone_state(state: Any) -> Any:
@@ -79,6 +89,37 @@ def load_adam_state(optimizer: torch.optim.Optimizer, per_parameter: Mapping[Any
     optimizer.load_state_dict({**own, "state": clone_state(per_parameter)})
 
 
+def load_warm_start(
+    loss_module: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    state: Mapping[str, Any],
+    mode: str,
+) -> None:
+    """Copies a policy state (or ``{"policy", "optimizer"}``) into a ``SACLoss`` and its Adam.
+
+    ``mode``: ``"warm"`` (actor, critics, targets), ``"warm_optimizer"`` (the same and
+    Adam's per-parameter state; needs ``{"policy", "optimizer"}``) or ``"cold_critic"``
+    (the actor only). :meth:`iwvi.planning.SACPlanner.warm_start` calls it.
+    """
+    full = set(state) == {"policy", "optimizer"}
+    policy = state["policy"] if full else state
+    if mode == "warm":
+        load_networks(loss_module, policy, NETWORK_PREFIXES)
+    elif mode == "cold_critic":
+        actor = {k: v for k, v in policy.items() if k.startswith(ACTOR_PREFIX)}
+        load_networks(loss_module, actor, ACTOR_PREFIX)
+    elif mode == "warm_optimizer":
+        if not full:
+            raise ValueError(
+                "warm_start='warm_optimizer' needs a warm_start_state() "
+                "({'policy', 'optimizer'}); got a policy state without the optimizer"
+            )
+        load_networks(loss_module, policy, NETWORK_PREFIXES)
+        load_adam_state(optimizer, state["optimizer"])
+    else:
+        raise ValueError(f"warm_start={mode!r}; expected one of {WARM_START_MODES}")
+
+
 class ObjectiveCheck(NamedTuple):
     """One check of the objective J during a planning phase."""
 
@@ -115,10 +156,35 @@ class IterateSelector:
         if self.best is None or check.mean > self.best.mean:
             self.best, self.snapshot = check, snapshot()
 
+    def summary(self) -> dict[str, float]:
+        """J and its standard error of the best check, J of the last, how many checks, and
+        when the best was checked (``objective``, ``objective_stderr``, ``objective_last``,
+        ``objective_checks``, ``kept_transitions``)."""
+        return {
+            "objective": self.best.mean,
+            "objective_stderr": self.best.stderr,
+            "objective_last": self.checks[-1].mean,
+            "objective_checks": len(self.checks),
+            "kept_transitions": self.best.transitions,
+        }
+
     @property
     def last_is_best(self) -> bool:
         """Whether the last checked iterate is the best one."""
         return bool(self.checks) and self.checks[-1] is self.best
+
+    def state_dict(self) -> dict[str, Any]:
+        """The checks, the best one's index and its snapshot (for a mid-phase resume)."""
+        best = None if self.best is None else self.checks.index(self.best)
+        checks = [check._asdict() for check in self.checks]
+        return {"checks": checks, "best": best, "snapshot": self.snapshot}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restores a :meth:`state_dict` in place."""
+        self.checks = [ObjectiveCheck(**check) for check in state["checks"]]
+        best = state["best"]
+        self.best = None if best is None else self.checks[best]
+        self.snapshot = state["snapshot"]
 
 
 class RunningSums:
@@ -151,6 +217,25 @@ class RunningSums:
         for key, value in losses.items():
             self.losses[key] = self.losses.get(key, 0.0) + value
         self.updates += bool(losses)
+
+    def state_dict(self) -> dict[str, Any]:
+        """The sums and counts (for a mid-phase resume)."""
+        return {
+            "reward": self.reward,
+            "steps": self.steps,
+            "returns": self.returns,
+            "episodes": self.episodes,
+            "losses": dict(self.losses),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restores a :meth:`state_dict` in place (tensors onto this object's device)."""
+        device = self.reward.device
+        self.reward, self.steps = state["reward"].to(device), int(state["steps"])
+        self.returns, self.episodes = state["returns"].to(device), state["episodes"].to(device)
+        self.losses = {key: value.to(device) for key, value in state["losses"].items()}
+        self.updates = int(state["updates"])
 
     def means(self) -> dict[str, float]:
         """``reward``, ``episode_return`` (NaN if no episode ended), ``loss_actor`` and

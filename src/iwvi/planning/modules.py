@@ -19,6 +19,7 @@ from torchrl.data import Composite, TensorSpec
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.objectives import SACLoss, ValueEstimators
 
 __all__ = [
     "SCALE_LB",
@@ -28,7 +29,9 @@ __all__ = [
     "ObservationFeatures",
     "SACModules",
     "action_bounds",
+    "make_sac_loss",
     "make_sac_modules",
+    "make_sac_optimizer",
     "resolve_angle_dims",
 ]
 
@@ -40,7 +43,6 @@ SCALE_MIN = 0.01
 """The ``+ 0.01`` of :data:`SCALE_MAPPING` (``biased_softplus``'s default ``min_val``)."""
 SCALE_SHIFT = inv_softplus(1.0 - SCALE_MIN)
 """The ``b`` of :data:`SCALE_MAPPING`: ``softplus(b) + SCALE_MIN = 1``."""
-"""Lower bound of the actor's Gaussian std."""
 
 
 def _runs(columns: Sequence[int]) -> list[tuple[int, int]]:
@@ -269,3 +271,55 @@ def resolve_angle_dims(
             raise ValueError("angle_features=True needs angle_dims or an env with a .family")
         angle_dims = family.angle_dims
     return tuple(angle_dims)
+
+
+def make_sac_loss(
+    nets: SACModules,
+    action_spec: TensorSpec,
+    alpha: float,
+    gamma: float,
+    device: torch.device | str = "cpu",
+) -> SACLoss:
+    """TorchRL's ``SACLoss`` over ``nets``: two Q-networks, squared error, a fixed
+    temperature ``alpha`` and TD(0) targets of discount ``gamma``.
+
+    Example:
+        >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+        >>> env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+        >>> nets = make_sac_modules(env, ["observation"], (8, 8))
+        >>> loss = make_sac_loss(nets, env.action_spec_unbatched, alpha=0.2, gamma=0.99)
+        >>> loss.num_qvalue_nets
+        2
+    """
+    loss = SACLoss(
+        nets.actor.to(device),
+        nets.qvalue.to(device),
+        num_qvalue_nets=2,
+        loss_function="l2",
+        alpha_init=alpha,
+        fixed_alpha=True,
+        action_spec=action_spec,
+    )
+    loss.make_value_estimator(ValueEstimators.TD0, gamma=gamma)
+    return loss
+
+
+def make_sac_optimizer(
+    loss: SACLoss, actor_lr: float, critic_lr: float, fused: bool = False
+) -> torch.optim.Adam:
+    """One Adam over the actor's parameters (group 0, ``actor_lr``) and the Q-networks'
+    (group 1, ``critic_lr``).
+
+    Example:
+        >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+        >>> env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+        >>> loss = make_sac_loss(make_sac_modules(env, ["observation"], (8, 8)),
+        ...     env.action_spec_unbatched, alpha=0.2, gamma=0.99)
+        >>> [group["lr"] for group in make_sac_optimizer(loss, 3e-4, 1e-3).param_groups]
+        [0.0003, 0.001]
+    """
+    groups = [
+        {"params": list(loss.actor_network_params.values(True, True)), "lr": actor_lr},
+        {"params": list(loss.qvalue_network_params.values(True, True)), "lr": critic_lr},
+    ]
+    return torch.optim.Adam(groups, fused=fused)

@@ -21,7 +21,7 @@ random streams, so the training trajectory is the same with or without them.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import torch
@@ -30,31 +30,36 @@ from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+from torchrl.objectives import SoftUpdate
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
-from iwvi.config.sac import WARM_START_MODES, SACConfig
+from iwvi.config.sac import SACConfig
 from iwvi.planning.bookkeeping import (
+    NETWORK_PREFIXES,
     IterateSelector,
     ObjectiveCheck,
     RunningSums,
     clone_state,
     finished_episodes,
     finite,
-    load_adam_state,
-    load_networks,
+    load_warm_start,
 )
 from iwvi.planning.collection import StepCollector
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
-from iwvi.planning.modules import action_bounds, make_sac_modules, resolve_angle_dims
+from iwvi.planning.modules import (
+    action_bounds,
+    make_sac_loss,
+    make_sac_modules,
+    make_sac_optimizer,
+    resolve_angle_dims,
+)
 from iwvi.planning.objective import ObjectiveEstimator
+from iwvi.planning.progress import TrainProgress, load_rng_state, rng_state
 
 __all__ = ["SACPlanner"]
 
 _ACTION = "action"
-_ACTOR = "actor_network_params."
-_NETWORKS = (_ACTOR, "qvalue_network_params.", "target_qvalue_network_params.")
 
 
 class SACPlanner:
@@ -129,31 +134,13 @@ class SACPlanner:
         )
         self.features = nets.features
         """The observation features of actor and critics (``None``: the raw observation)."""
-        self.loss_module = SACLoss(
-            nets.actor.to(self.device),
-            nets.qvalue.to(self.device),
-            num_qvalue_nets=2,
-            loss_function="l2",
-            alpha_init=config.alpha,
-            fixed_alpha=True,
-            action_spec=env.action_spec_unbatched,
+        self.loss_module = make_sac_loss(
+            nets, env.action_spec_unbatched, config.alpha, self.gamma, self.device
         )
-        self.loss_module.make_value_estimator(ValueEstimators.TD0, gamma=self.gamma)
         self.target_updater = SoftUpdate(self.loss_module, tau=config.tau)
         fused = config.update == "fused"
-        self.optimizer = torch.optim.Adam(
-            [
-                {
-                    "params": list(self.loss_module.actor_network_params.values(True, True)),
-                    "lr": config.actor_lr,
-                },
-                {
-                    "params": list(self.loss_module.qvalue_network_params.values(True, True)),
-                    "lr": config.critic_lr,
-                },
-            ],
-            fused=fused,
-        )
+        lrs = config.actor_lr, config.critic_lr
+        self.optimizer = make_sac_optimizer(self.loss_module, *lrs, fused=fused)
         self.bf16 = fused and (native_bf16(self.device) if config.bf16 is None else config.bf16)
         """whether the update runs its hidden layers in bfloat16 (``config.bf16`` resolved)"""
         low, high = action_bounds(env.action_spec)
@@ -176,6 +163,7 @@ class SACPlanner:
         self.updates = 0
         self._steps: StepCollector | None = None
         self._warm = False
+        self._resumed: TrainProgress | None = None
         self.checks: list[ObjectiveCheck] = []
         """The objective checks of the last :meth:`train` call (empty without checks)."""
         self.kept_check: ObjectiveCheck | None = None
@@ -196,13 +184,8 @@ class SACPlanner:
         return {
             key: value
             for key, value in self.loss_module.state_dict().items()
-            if key.startswith(_NETWORKS)
+            if key.startswith(NETWORK_PREFIXES)
         }
-
-    def load_policy_state(self, state: Mapping[str, Any]) -> None:
-        """Copies a :meth:`policy_state` into this planner's networks (in place)."""
-        load_networks(self.loss_module, state, _NETWORKS)
-        self._warm = True
 
     def warm_start_state(self) -> dict[str, Any]:
         """A copy of the networks (``"policy"``: a :meth:`policy_state`) and of Adam's
@@ -223,23 +206,7 @@ class SACPlanner:
                 actor only); ``None``: ``config.warm_start``.
         """
         mode = self.config.warm_start if mode is None else mode
-        full = set(state) == {"policy", "optimizer"}
-        policy = state["policy"] if full else state
-        if mode == "warm":
-            load_networks(self.loss_module, policy, _NETWORKS)
-        elif mode == "cold_critic":
-            actor = {k: v for k, v in policy.items() if k.startswith(_ACTOR)}
-            load_networks(self.loss_module, actor, _ACTOR)
-        elif mode == "warm_optimizer":
-            if not full:
-                raise ValueError(
-                    "warm_start='warm_optimizer' needs a warm_start_state() "
-                    "({'policy', 'optimizer'}); got a policy state without the optimizer"
-                )
-            load_networks(self.loss_module, policy, _NETWORKS)
-            load_adam_state(self.optimizer, state["optimizer"])
-        else:
-            raise ValueError(f"warm_start={mode!r}; expected one of {WARM_START_MODES}")
+        load_warm_start(self.loss_module, self.optimizer, state, mode)
         self._warm = True
 
     def state_dict(self) -> dict[str, Any]:
@@ -262,9 +229,18 @@ class SACPlanner:
             self._steps = None
 
     def train(
-        self, total_transitions: int | None = None, progress: bool = True
+        self,
+        total_transitions: int | None = None,
+        progress: bool = True,
+        *,
+        checkpoint: Callable[[dict[str, Any]], None] | None = None,
+        checkpoint_every: int = 0,
     ) -> dict[str, float]:
         """Collects ``total_transitions`` more transitions (default: the config's) and learns.
+
+        With ``checkpoint``, calls ``checkpoint(phase_state)`` every ``checkpoint_every``
+        transitions before the call ends; after :meth:`load_phase_state` of that state, the
+        next ``train()`` of a planner built the same way finishes the interrupted call.
 
         Returns:
             ``transitions`` and ``updates`` (totals so far), and the means over this call
@@ -275,48 +251,84 @@ class SACPlanner:
             ``kept_transitions`` (when the returned iterate was checked); the checks are in
             :attr:`checks`, the kept one in :attr:`kept_check`.
         """
-        total = self.config.total_transitions if total_transitions is None else total_transitions
-        if total <= 0:
-            raise ValueError(f"total_transitions={total}; expected > 0")
-        stop = self.transitions + total
-        sums = RunningSums(self.device)
-        window = RunningSums(self.device)
-        next_log = self.transitions + self.config.log_interval
         every = self.config.check_every if self.objective is not None else None
-        selector = IterateSelector() if every else None
-        checked_updates = self.updates
-        if selector is not None and (self._warm or self.transitions > 0):
-            self._check(selector)  # a warm-started phase: its starting policy is a check
-        next_check = self.transitions + (every or 0)
-        start, desc = time.perf_counter(), self.log_prefix
-        with tqdm(total=total, disable=not progress, desc=desc, unit="tr", mininterval=2.0) as bar:
-            while self.transitions < stop:
+        run, self._resumed = self._resumed, None
+        if run is None:
+            total = (
+                self.config.total_transitions if total_transitions is None else total_transitions
+            )
+            if total <= 0:
+                raise ValueError(f"total_transitions={total}; expected > 0")
+            interval = self.config.log_interval
+            run = TrainProgress.start(
+                self.transitions, total, interval, every, self.device, self.updates
+            )
+            if run.selector is not None and (self._warm or self.transitions > 0):
+                self._check(run.selector)  # a warm-started phase: its starting policy is a check
+        next_save = self.transitions + checkpoint_every if checkpoint and checkpoint_every else None
+        start, desc, done = time.perf_counter(), self.log_prefix, self.transitions - run.first
+        bar = tqdm(
+            total=run.stop - run.first,
+            initial=done,
+            disable=not progress,
+            desc=desc,
+            unit="tr",
+            mininterval=2.0,
+        )
+        with bar:
+            while self.transitions < run.stop:
                 warmup = self.transitions < self.config.warmup_transitions
                 td = self._collect()  # random actions while warmup
                 ready = len(self.replay_buffer) >= self.config.batch_size
                 learn = ready and not warmup
                 losses = self.update(self.num_envs * self.config.utd_ratio) if learn else {}
                 finished = finished_episodes(td, StepCollector.return_key)
-                for acc in (sums, window):
+                for acc in (run.sums, run.window):
                     acc.add_step(td, finished, losses)
                 bar.update(self.num_envs)
-                if selector is not None and self.transitions >= next_check:
-                    next_check += every
-                    if self.updates > checked_updates:
-                        self._check(selector)
-                        checked_updates = self.updates
-                if self.transitions >= next_log:
-                    scalars = window.means()
-                    self._log(scalars, time.perf_counter() - start)
-                    if selector is not None and selector.checks:
-                        scalars["objective"] = selector.checks[-1].mean
+                if run.selector is not None and self.transitions >= run.next_check:
+                    run.next_check += every
+                    if self.updates > run.checked_updates:
+                        self._check(run.selector)
+                        run.checked_updates = self.updates
+                if self.transitions >= run.next_log:
+                    scalars = run.window.means()
+                    seconds = run.seconds + time.perf_counter() - start
+                    self._log_scalars(
+                        {**finite(scalars), "updates": self.updates, "seconds": seconds}
+                    )
+                    if run.selector is not None and run.selector.checks:
+                        scalars["objective"] = run.selector.checks[-1].mean
                     bar.set_postfix({k: f"{v:.3g}" for k, v in finite(scalars).items()})
-                    window = RunningSums(self.device)
-                    next_log += self.config.log_interval
-        stats = {"transitions": self.transitions, "updates": self.updates, **sums.means()}
-        if selector is not None and self.updates > checked_updates:
-            self._check(selector)
-        return {**stats, **self._keep_best(selector)}
+                    run.window = RunningSums(self.device)
+                    run.next_log += self.config.log_interval
+                if next_save is not None and next_save <= self.transitions < run.stop:
+                    checkpoint(self._phase_state(run, time.perf_counter() - start))
+                    next_save += checkpoint_every
+        stats = {"transitions": self.transitions, "updates": self.updates, **run.sums.means()}
+        if run.selector is not None and self.updates > run.checked_updates:
+            self._check(run.selector)
+        return {**stats, **self._keep_best(run.selector)}
+
+    def load_phase_state(self, state: Mapping[str, Any]) -> None:
+        """Takes over an interrupted :meth:`train` call from its ``checkpoint`` state
+        (networks, Adam, replay buffer, random streams, checks, sums); the next :meth:`train`
+        finishes it, with fresh episodes (so not bit-identical to an uninterrupted call)."""
+        self.load_state_dict(state["planner"])
+        self.replay_buffer.load_state_dict(state["replay_buffer"])
+        load_rng_state(state["rng"], self.device, self.env)
+        self._warm = bool(state["warm"])
+        self._resumed = TrainProgress.from_state_dict(state["progress"], self.device)
+
+    def _phase_state(self, run: TrainProgress, seconds: float) -> dict[str, Any]:
+        """What :meth:`load_phase_state` needs to continue the call ``run``."""
+        return {
+            "planner": self.state_dict(),
+            "replay_buffer": self.replay_buffer.state_dict(),
+            "rng": rng_state(self.device, self.env),
+            "warm": self._warm,
+            "progress": run.state_dict(seconds),
+        }
 
     # -- objective checks --------------------------------------------------------------------
     def _check(self, selector: IterateSelector) -> None:
@@ -335,13 +347,7 @@ class SACPlanner:
             self.warm_start(selector.snapshot, "warm_optimizer")
         best = selector.best
         self._log_scalars({"objective_kept": best.mean, "kept_transitions": best.transitions})
-        return {
-            "objective": best.mean,
-            "objective_stderr": best.stderr,
-            "objective_last": selector.checks[-1].mean,
-            "objective_checks": len(selector.checks),
-            "kept_transitions": best.transitions,
-        }
+        return selector.summary()
 
     # -- one env step and its updates -------------------------------------------------------
     def _collect(self) -> TensorDictBase:
@@ -382,15 +388,9 @@ class SACPlanner:
 
     def _sacloss_backward(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
         self.optimizer.zero_grad()
-        out = self.loss_module(batch)
+        out = self.loss_module(batch).select("loss_actor", "loss_qvalue")
         (out["loss_actor"] + out["loss_qvalue"]).backward()
-        return {
-            "loss_actor": out["loss_actor"].detach(),
-            "loss_qvalue": out["loss_qvalue"].detach(),
-        }
-
-    def _log(self, scalars: dict[str, float], elapsed: float) -> None:
-        self._log_scalars({**finite(scalars), "updates": self.updates, "seconds": elapsed})
+        return {key: value.detach() for key, value in out.items()}
 
     def _log_scalars(self, scalars: Mapping[str, float]) -> None:
         """Logs ``<log_prefix>/<name>`` at the current transition count."""

@@ -118,6 +118,10 @@ class RunContext:
         belief: ``belief(state) -> BeliefUpdater``; default :meth:`default_belief`.
         planner: ``planner(state, init_state, seed, log_prefix="sac") -> SACPlanner``;
             default :meth:`default_planner`.
+        checkpoint: ``checkpoint()`` writes the run's checkpoint now, for a phase that saves
+            its progress while it runs (``state.phase_progress``); the
+            :class:`~iwvi.trainers.Trainer` running the phases sets it (``None``: no
+            checkpoints inside phases).
     """
 
     config: RunConfig
@@ -125,6 +129,7 @@ class RunContext:
     logger: SafeLogger | None = None
     belief: Callable[[RunState], BeliefUpdater] | None = None
     planner: Callable[..., SACPlanner] | None = None
+    checkpoint: Callable[[], None] | None = None
 
     def __post_init__(self) -> None:
         if self.logger is not None and not isinstance(self.logger, SafeLogger):

@@ -31,7 +31,7 @@ __all__ = [
 ]
 
 
-RUNTIME_ONLY = ("progress", "overwrite", "logger", "run_dir", "hooks")
+RUNTIME_ONLY = ("progress", "overwrite", "logger", "run_dir", "hooks", "checkpoint_every")
 """Settings that may change between resumes (``run_dir``: the same place, spelled another way)."""
 
 

@@ -81,6 +81,9 @@ class RunState:
     """everything that goes to ``results.json``"""
     completed: int = 0
     """how many phases of the run have finished"""
+    phase_progress: dict[str, Any] | None = None
+    """the running phase's progress, for a resume inside it (``{"phase": name, ...}``; a
+    planning phase writes it while it runs, the trainer clears it when the phase ends)"""
     last_simulated: TensorDictBase | None = None
     """the last simulated occupancy data (not checkpointed; for hooks)"""
     last_evaluation: EvalResult | None = None
@@ -123,6 +126,7 @@ class RunState:
             "kappa": self.kappa,
             "ratio_weight": self.ratio_weight,
             "policy_state": self.policy_state,
+            "phase_progress": self.phase_progress,
             "results": self.results,
         }
 
@@ -144,3 +148,4 @@ class RunState:
         self.h_min, self.kappa = state["h_min"], state["kappa"]
         self.ratio_weight = state["ratio_weight"]
         self.policy_state, self.results = state["policy_state"], state["results"]
+        self.phase_progress = state.get("phase_progress")  # absent before mid-phase resumes

@@ -94,6 +94,7 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
         self._ops: dict[str, list[Op]] = {point: [] for point in HOOK_POINTS}
+        context.checkpoint = self.save  # a planning phase checkpoints while it runs
 
     @property
     def phase_names(self) -> list[str]:
@@ -124,6 +125,7 @@ class Trainer:
             start = time.perf_counter()
             self.state = state = phase.run(state, self.context)
             seconds = time.perf_counter() - start
+            state.phase_progress = None  # the phase is done
             if phase.hook != "post_phase":
                 self._call(phase.hook, phase)
             record = state.phase_record(phase.name)
@@ -132,11 +134,15 @@ class Trainer:
             self.context.log_scalar(f"{phase.name}/seconds", seconds, state.completed)
             state.completed = index + 1
             self._call("post_phase", phase)
-            save_checkpoint(self.state_dict(), self.checkpoint_path)
+            self.save()
             self._call("on_checkpoint", phase)
         self._summarise()
         self._call("post_train", self.phases[-1])
         return state.results
+
+    def save(self) -> None:
+        """Writes :meth:`state_dict` to ``checkpoint.pt`` (one atomic write)."""
+        save_checkpoint(self.state_dict(), self.checkpoint_path)
 
     def state_dict(self) -> dict[str, Any]:
         """The run state with the phase names it was written by."""

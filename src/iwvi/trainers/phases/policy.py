@@ -90,7 +90,9 @@ class Plan(Phase):
     Reads everything the planner's env needs (``model``, encodings, ``prior``, ``penalty``,
     ``kappa``) and ``policy_state`` (warm start, MM step); writes ``policy_state``
     (networks and Adam state) and ``results["iterations"][k]["planning" | "objective" |
-    "mm"]``.
+    "mm"]``. Every ``checkpoint_every`` transitions it writes the planner's progress to
+    ``phase_progress`` and checkpoints the run; a resumed run continues from there
+    (``results["phases"][name]["resumed_at"]`` lists the transition counts).
 
     Example:
         >>> Plan("it1/planning", iteration=1).hook
@@ -104,7 +106,20 @@ class Plan(Phase):
         init = state.policy_state if config.joint.warm_start_policy else None
         seed = int(torch.randint(2**31 - 1, ()))
         planner = context.planner(state, init, seed, f"it{self.iteration}/sac")
-        stats = planner.train(progress=config.progress)
+        saved = state.phase_progress
+        if saved is not None and saved["phase"] == self.name:
+            planner.load_phase_state(saved["planner"])
+            resumed = state.phase_record(self.name).setdefault("resumed_at", [])
+            resumed.append(planner.transitions)
+
+        def save_progress(planner_state: dict[str, Any]) -> None:
+            state.phase_progress = {"phase": self.name, "planner": planner_state}
+            context.checkpoint()
+
+        every = config.checkpoint_every if context.checkpoint is not None else 0
+        stats = planner.train(
+            progress=config.progress, checkpoint=save_progress, checkpoint_every=every
+        )
         state.phase_record(self.name)["bf16"] = planner.bf16
         record_divergence(self.name, planner.env.divergence_counts(), stats, state.results)
         planned = planner.warm_start_state()

@@ -1,0 +1,100 @@
+"""A planning phase checkpoints while it runs, and a killed run resumes inside it."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from iwvi.config import SACConfig
+from iwvi.planning import ObjectiveEstimator, SACPlanner
+from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
+from test_trainer import make_trainer, tiny_config
+
+SAC = SACConfig(
+    hidden=(16, 16),
+    batch_size=16,
+    warmup_transitions=16,
+    total_transitions=96,
+    num_envs=4,
+    check_every=16,
+)
+
+
+class Interrupted(Exception):
+    """Stands for a kill right after a checkpoint was written."""
+
+
+def make_planner(seed: int = 3) -> SACPlanner:
+    family = ViscousPendulum()
+    env = TaskFamilyEnv(family, batch_size=[SAC.num_envs])
+    objective = ObjectiveEstimator(TaskFamilyEnv(family, batch_size=[4]), gamma=0.99, seed=1)
+    return SACPlanner(env, SAC, objective=objective, seed=seed)
+
+
+def test_planner_resumes_an_interrupted_call_from_its_checkpoint(tmp_path):
+    saved = []
+    reference = make_planner()
+    full = reference.train(progress=False, checkpoint=saved.append, checkpoint_every=32)
+    assert [s["planner"]["transitions"] for s in saved] == [32, 64]
+
+    # the state goes through a real (weights_only) checkpoint file
+    path = tmp_path / "progress.pt"
+    save_checkpoint({"planner": saved[0]}, path)
+    resumed = make_planner()
+    resumed.load_phase_state(load_checkpoint(path)["planner"])
+    assert resumed.transitions == 32 and len(resumed.replay_buffer) == 32
+    stats = resumed.train(progress=False)
+
+    assert stats["transitions"] == full["transitions"] == SAC.total_transitions
+    assert stats["updates"] == full["updates"]
+    assert stats["objective_checks"] == full["objective_checks"]
+    # the checks before the checkpoint are the uninterrupted run's, bit for bit
+    before = [c for c in reference.checks if c.transitions <= 32]
+    assert resumed.checks[: len(before)] == before
+    # the best iterate is chosen among all checks, old and new
+    assert resumed.kept_check == max(resumed.checks, key=lambda c: c.mean)
+
+
+def test_negative_checkpoint_interval_is_a_named_error():
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        dataclasses.replace(tiny_config(), checkpoint_every=-1)
+
+
+@pytest.mark.slow
+def test_a_run_killed_inside_planning_resumes_there(tmp_path):
+    config = tiny_config(outer=1)
+    config = dataclasses.replace(
+        config,
+        checkpoint_every=40,
+        sac=dataclasses.replace(config.sac, total_transitions=160, check_every=40),
+    )
+    uninterrupted = make_trainer(config, tmp_path / "a").train()
+
+    trainer = make_trainer(config, tmp_path / "b")
+    writes = []
+
+    def save_then_die() -> None:
+        trainer.save()
+        writes.append(trainer.state.phase_progress["planner"]["planner"]["transitions"])
+        if len(writes) == 2:
+            raise Interrupted
+
+    trainer.context.checkpoint = save_then_die
+    with pytest.raises(Interrupted):
+        trainer.train()
+    written = load_checkpoint(tmp_path / "b" / "checkpoint.pt")
+    assert written["phase_names"][written["completed"]] == "it1/planning"
+    assert written["phase_progress"]["phase"] == "it1/planning"
+
+    results = make_trainer(config, tmp_path / "b").train()
+    record = results["iterations"]["1"]
+    assert results["phases"]["it1/planning"]["resumed_at"] == [writes[-1]] == [80]
+    assert record["planning"]["transitions"] == 160
+    checks = record["objective"]["checks"]
+    expected = uninterrupted["iterations"]["1"]["objective"]["checks"]
+    assert len(checks) == len(expected)
+    before = [check for check in expected if check["transitions"] <= 80]  # before the kill
+    assert before and checks[: len(before)] == before
+    assert load_checkpoint(tmp_path / "b" / "checkpoint.pt")["phase_progress"] is None
+    assert torch.isfinite(torch.tensor(record["eval"]["per_task"])).all()
