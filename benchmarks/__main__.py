@@ -25,6 +25,11 @@ SUITES = {
     "sac": ("benchmarks.bench_sac", [], ["--quick"]),
     "collector": ("benchmarks.bench_collector", [], ["--rounds", "2", "--steps", "10"]),
     "objective": ("benchmarks.bench_objective", [], ["--transitions", "192", "--episodes", "32"]),
+    "phase_checkpoint": (
+        "benchmarks.bench_phase_checkpoint",
+        [],
+        ["--transitions", "256", "--every", "128"],
+    ),
     "fit": ("benchmarks.bench_fit", [], ["--epochs", "2"]),
     "eval": ("benchmarks.bench_eval", [], ["--loop-tasks", "2"]),
     "real_env": ("benchmarks.bench_real_env", [], []),
