@@ -40,6 +40,11 @@ CASES = {
         ["data.num_transitions=20"],
         "has 30 transitions per task; set data.num_transitions=30",
     ),
+    "action_scale vs data.path": (
+        ["data.action_scale=0.5"],
+        "data.action_scale=0.5 shapes collected data, but data.path=",
+    ),
+    "action_scale out of range": (["data.action_scale=2.0"], "action_scale"),
 }
 
 

@@ -148,3 +148,25 @@ def test_non_tensordict_rejected():
     td = TensorDict({"observation": torch.zeros(2, 3, 2)}, batch_size=[2, 3])
     with pytest.raises(DatasetError, match="missing key 'action'"):
         validate_dataset(td)
+
+
+def test_action_scale_narrows_the_behaviour_and_its_reach():
+    family = ViscousPendulum()
+    full = collect_offline_dataset(family, num_tasks=20, num_transitions=200, seed=3)
+    again = collect_offline_dataset(family, 20, 200, seed=3, action_scale=1.0)
+    weak = collect_offline_dataset(family, 20, 200, seed=3, action_scale=0.2)
+    assert torch.equal(full["action"], again["action"])  # scale 1 is the default behaviour
+    assert weak["action"].abs().max() <= 0.2 * family.action_high.max() + 1e-6
+    # weak torques move the pendulum far less: its angular speeds stay smaller
+    speed = lambda data: data["observation"][..., 1].abs().mean()  # noqa: E731
+    assert speed(weak) < 0.5 * speed(full)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1.5])
+def test_action_scale_out_of_range_is_a_named_error(scale):
+    from iwvi.config import DataConfig
+
+    with pytest.raises(ValueError, match="action_scale"):
+        DataConfig(action_scale=scale)
+    with pytest.raises(ValueError, match="action_scale"):
+        collect_offline_dataset(ViscousPendulum(), 4, 10, action_scale=scale)

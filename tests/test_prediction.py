@@ -129,3 +129,35 @@ def test_policy_evaluation_recipe_writes_predictions_and_figures(tmp_path):
     }
     wrong = subprocess.run([*cmd[:2], "task=cartpole"], env=env, capture_output=True, text=True)
     assert wrong.returncode != 0 and "task='cartpole'" in wrong.stderr
+
+
+def test_planned_return_error_pairs_real_and_predicted_runs_of_each_task():
+    from torchrl.envs import TransformedEnv
+
+    from iwvi.envs.belief_transform import BeliefTransform
+    from iwvi.evaluation.prediction import planned_return_error
+    from iwvi.evaluation.real import discounted_returns
+    from iwvi.tasks import TaskFamilyEnv
+
+    torch.manual_seed(0)
+    family, model = ViscousPendulum(), BAMDPModel(2, 1)
+    params = torch.tensor([[0.0], [0.1], [0.3]])
+    belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
+    policy, loc = pendulum_swing_up_policy(), torch.randn(3, 1)
+    before = torch.get_rng_state()
+    out = planned_return_error(family, model, loc, params, belief, policy, seed=4)
+    assert torch.equal(torch.get_rng_state(), before)  # the global stream is untouched
+    # one start per task, shared by the real and the simulated run
+    assert torch.equal(out.real[:, 0], out.simulated[:, 0, 0])
+    assert not torch.equal(out.real[0, 0], out.real[1, 0])  # starts drawn per task
+    # the real return is that of the same policy in the same real tasks, rolled out apart
+    env = TransformedEnv(
+        TaskFamilyEnv(family, batch_size=[3], params=params), BeliefTransform(belief)
+    )
+    env.set_seed(4)
+    rollout = env.rollout(family.horizon, policy, break_when_any_done=False)
+    expected = discounted_returns(rollout["next", "reward"], 0.99)
+    assert torch.allclose(out.real_return, expected.reshape(-1), atol=1e-4)
+    summary = out.summary()
+    error = torch.tensor(summary["predicted_return"]) - torch.tensor(summary["real_return"])
+    assert summary["return_bias"] == pytest.approx(float(error.mean()), abs=1e-5)

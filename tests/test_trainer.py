@@ -68,6 +68,10 @@ def test_full_trainer_smoke(task, tmp_path):
     assert "it2/iw1/ratio" in names and names[-1] == "it2/evaluation"
     assert {"two_stage_return", "joint_return", "paired_difference"} <= results.keys()
     assert len(results["iterations"]["2"]["eval"]["per_task"]) == 4
+    for k in ("1", "2"):  # the model's error where each policy goes, on the 6 offline tasks
+        error = results["iterations"][k]["return_error"]
+        assert len(error["real_return"]) == len(error["predicted_return"]) == 6
+        assert error["return_mae"] >= abs(error["return_bias"])
     assert {"random", "oracle"} <= results["bounds"].keys()
     assert 0 < results["iterations"]["1"]["kappa"] < 1
     # every hook point fired, with the right phases

@@ -42,6 +42,11 @@ def check_run_config(cfg: DictConfig, config: RunConfig) -> None:
     belief_factory(config.belief.kind)  # the kind is registered (ValueError naming the kinds)
     if config.data.path is not None:
         check_dataset_sizes(config, dataset_batch_size(config.data.path))
+        if config.data.action_scale != 1:
+            raise ValueError(
+                f"data.action_scale={config.data.action_scale} shapes collected data, but "
+                f"data.path={config.data.path!r} loads a saved dataset; leave data.action_scale=1"
+            )
 
 
 def check_known_keys(cfg: DictConfig) -> None:

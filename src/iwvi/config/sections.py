@@ -37,9 +37,13 @@ class DataConfig:
     """tasks 0..num_validation-1 validate every fit; the rest train"""
     path: str | None = None
     """load this saved dataset instead of collecting one"""
+    action_scale: float = 1.0
+    """the uniform random behaviour policy acts in this fraction of the action range (around
+    its centre): below 1, the data rarely visit the states that need large actions"""
 
     def __post_init__(self) -> None:
         check_field(self, "num_tasks", self.num_tasks >= 2, ">= 2")
+        check_field(self, "action_scale", 0 < self.action_scale <= 1, "in (0, 1]")
         check_field(self, "num_transitions", self.num_transitions >= 1, ">= 1")
         check_field(
             self,

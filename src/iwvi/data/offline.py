@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded
 from torchrl.envs.utils import RandomPolicy
 
 from iwvi.data.storage import read_tensordict_dir, write_dir_atomic
@@ -33,12 +34,14 @@ def collect_offline_dataset(
     policy: TensorDictModuleBase | None = None,
     seed: int = 0,
     device: torch.device | str = "cpu",
+    action_scale: float = 1.0,
 ) -> TensorDict:
     """Collects ``num_tasks`` tasks × ``num_transitions`` transitions in one batched rollout.
 
     Each task draws its parameters once; all tasks step together in one
-    :class:`~iwvi.tasks.TaskFamilyEnv`. The behaviour policy is uniform random by default and
-    may be any TorchRL policy reading ``"observation"`` and writing ``"action"``.
+    :class:`~iwvi.tasks.TaskFamilyEnv`. The behaviour policy is uniform random by default
+    (over the fraction ``action_scale`` of the action range, around its centre) and may be
+    any TorchRL policy reading ``"observation"`` and writing ``"action"``.
 
     Returns a TensorDict of batch ``[M, N]`` in the layout checked by
     :func:`~iwvi.data.validate_dataset`, with ``task_index`` and the true ``task_params``.
@@ -48,17 +51,24 @@ def collect_offline_dataset(
         >>> data = collect_offline_dataset(ViscousPendulum(), num_tasks=4, num_transitions=10)
         >>> data["observation"].shape
         torch.Size([4, 10, 2])
+        >>> weak = collect_offline_dataset(ViscousPendulum(), 4, 10, action_scale=0.25)
+        >>> bool(weak["action"].abs().max() <= 0.25 * ViscousPendulum().action_high.max())
+        True
     """
     if num_tasks < 2:
         raise ValueError(f"num_tasks={num_tasks}; expected at least 2")
     if num_transitions < 1:
         raise ValueError(f"num_transitions={num_transitions}; expected at least 1")
+    if not 0 < action_scale <= 1:
+        raise ValueError(f"action_scale={action_scale}; expected in (0, 1]")
+    if policy is not None and action_scale != 1:
+        raise ValueError("action_scale scales the default random policy; got a policy too")
     generator = torch.Generator(device=device).manual_seed(seed)
     params = family.sample_params((num_tasks,), generator)
     env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=params)
     env.set_seed(seed + 1)
     if policy is None:
-        policy = RandomPolicy(env.action_spec)
+        policy = RandomPolicy(scaled_box(env.action_spec, action_scale))
     with torch.random.fork_rng(devices=[]), torch.no_grad():
         torch.manual_seed(seed + 2)
         rollout = env.rollout(num_transitions, policy, break_when_any_done=False)
@@ -79,6 +89,28 @@ def collect_offline_dataset(
         device=device,
     )
     return validate_dataset(data, family)
+
+
+def scaled_box(spec: Bounded, scale: float) -> Bounded:
+    """The box of ``spec`` shrunk by ``scale`` around its centre (``spec`` itself at 1).
+
+    Example:
+        >>> box = Bounded(low=-2.0, high=4.0, shape=(1,))
+        >>> small = scaled_box(box, 0.5)
+        >>> small.space.low.item(), small.space.high.item()
+        (-0.5, 2.5)
+    """
+    if scale == 1:
+        return spec
+    low, high = spec.space.low, spec.space.high
+    centre, half = (low + high) / 2, (high - low) / 2 * scale
+    return Bounded(
+        low=centre - half,
+        high=centre + half,
+        shape=spec.shape,
+        device=spec.device,
+        dtype=spec.dtype,
+    )
 
 
 def split_tasks(

@@ -18,6 +18,7 @@ __all__ = [
     "plot_encoding_vs_params",
     "plot_fit_curves",
     "plot_offline_log_ratio",
+    "plot_return_error",
     "plot_trajectories",
 ]
 
@@ -160,6 +161,23 @@ def plot_trajectories(
         ax.set_xlabel("step")
         ax.set_ylabel(state_names[d])
     fig.suptitle(title)
+    return _save(fig, path)
+
+
+def plot_return_error(
+    real: torch.Tensor, predicted: torch.Tensor, path: str | Path, title: str = ""
+) -> Path:
+    """Predicted against real return per task (one dot each), with the diagonal: a policy's
+    model error where it goes (:func:`~iwvi.evaluation.prediction.planned_return_error`)."""
+    real, predicted = torch.as_tensor(real).cpu(), torch.as_tensor(predicted).cpu()
+    fig, ax = plt.subplots(figsize=(3.8, 3.6))
+    ax.scatter(real, predicted, s=10)
+    low = float(torch.minimum(real.min(), predicted.min()))
+    high = float(torch.maximum(real.max(), predicted.max()))
+    ax.plot([low, high], [low, high], color="grey", lw=0.8)
+    ax.set_xlabel("real return")
+    ax.set_ylabel("predicted return")
+    ax.set_title(title, fontsize=9)
     return _save(fig, path)
 
 

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import torch
 from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
+from iwvi.envs.belief_transform import BeliefTransform
 from iwvi.envs.simulation import SimulationBAMDPEnv
 from iwvi.evaluation.real import discounted_returns
 from iwvi.models.bamdp import BAMDPModel
@@ -21,7 +23,7 @@ from iwvi.models.belief import BeliefUpdater
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
 
-__all__ = ["BehaviourPrediction", "predict_behaviour", "real_behaviour"]
+__all__ = ["BehaviourPrediction", "planned_return_error", "predict_behaviour", "real_behaviour"]
 
 
 @dataclass
@@ -42,11 +44,13 @@ class BehaviourPrediction:
         return self.simulated_return.mean(-1) - self.real_return
 
     def summary(self) -> dict[str, float | list[float]]:
-        """JSON-ready: mean absolute and RMS return error, and the per-task values."""
+        """JSON-ready: mean absolute, RMS and mean (signed) return error, and the per-task
+        values."""
         error = self.return_error()
         return {
             "return_mae": float(error.abs().mean()),
             "return_rmse": float(error.square().mean().sqrt()),
+            "return_bias": float(error.mean()),
             "real_return": self.real_return.tolist(),
             "predicted_return": self.simulated_return.mean(-1).tolist(),
         }
@@ -173,4 +177,69 @@ def predict_behaviour(
         simulated=sim.reshape(num_tasks, samples, *sim.shape[1:]),
         real_return=discounted_returns(real_reward, gamma),
         simulated_return=discounted_returns(sim_reward, gamma).reshape(num_tasks, samples),
+    )
+
+
+@torch.no_grad()
+def planned_return_error(
+    family: TaskFamily,
+    model: BAMDPModel,
+    task_loc: torch.Tensor,
+    task_params: torch.Tensor,
+    belief: BeliefUpdater,
+    policy: TensorDictModuleBase,
+    gamma: float = 0.99,
+    seed: int = 0,
+    state_bound: torch.Tensor | None = None,
+) -> BehaviourPrediction:
+    """How wrong the model is where a planned (belief-conditioned) policy goes: the policy's
+    discounted return in each offline task's real BAMDP against the model's prediction of
+    it (the simulation BAMDP with ``z = μ_m``), both with the online belief from β⁰ and from
+    the same initial state (the real env's reset), the policy deterministic, one horizon.
+
+    Both returns sum the family's reward ``r(s_t, a_t)`` (no penalty, no divergence
+    reward: a prediction, not planning). ``task_params`` are the tasks' true parameters:
+    an analysis, as the learner never reads them.
+
+    Example:
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> from iwvi.models.belief import GridBelief
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> family, model = ViscousPendulum(), BAMDPModel(2, 1)
+        >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
+        >>> policy = RandomPolicy(TaskFamilyEnv(family, batch_size=[3]).action_spec)
+        >>> out = planned_return_error(family, model, torch.zeros(3, 1), torch.zeros(3, 1),
+        ...     belief, policy)
+        >>> out.simulated_return.shape, sorted(out.summary())[:3]
+        (torch.Size([3, 1]), ['predicted_return', 'real_return', 'return_bias'])
+    """
+    num_tasks, device = task_loc.shape[0], task_loc.device
+    if task_params.shape[0] != num_tasks:
+        raise ValueError(f"task_params has {task_params.shape[0]} tasks; task_loc has {num_tasks}")
+    with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.DETERMINISTIC):
+        torch.manual_seed(seed)  # env construction may reseed the global stream: forked
+        real_env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=task_params)
+        real_env = TransformedEnv(real_env, BeliefTransform(belief))
+        sim_env = SimulationBAMDPEnv(
+            family,
+            model,
+            task_loc,
+            torch.zeros_like(task_loc),
+            belief,
+            batch_size=[num_tasks],
+            state_bound=state_bound,
+            sample_z=False,
+            task_assignment=torch.arange(num_tasks, device=device),
+            device=device,
+        )
+        real_env.set_seed(seed)
+        sim_env.set_seed(seed)
+        start = real_env.reset()["observation"]
+        real, real_reward = _rollout_from(real_env, policy, start, family.horizon)
+        sim, sim_reward = _rollout_from(sim_env, policy, start, family.horizon)
+    return BehaviourPrediction(
+        real=real,
+        simulated=sim.unsqueeze(1),
+        real_return=discounted_returns(real_reward, gamma),
+        simulated_return=discounted_returns(sim_reward, gamma).unsqueeze(1),
     )

@@ -28,6 +28,7 @@ from iwvi.evaluation.figures import (
     plot_encoding_vs_params,
     plot_fit_curves,
     plot_offline_log_ratio,
+    plot_return_error,
     plot_trajectories,
 )
 from iwvi.trainers.phases import Phase
@@ -86,6 +87,16 @@ def register_figure_hooks(trainer: Trainer, figures: Path) -> None:
             title=f"{phase.name}: real trajectories (return {evaluation.mean:.2f})",
         )
         log_image("figures/trajectories", path, state)
+        error = state.iteration(phase.iteration).get("return_error")
+        if error is not None:
+            path = plot_return_error(
+                error["real_return"],
+                error["predicted_return"],
+                figures / f"{_tag(phase)}_return_error.png",
+                title=f"{phase.name}: model error where the policy goes "
+                f"(MAE {error['return_mae']:.2f}, bias {error['return_bias']:+.2f})",
+            )
+            log_image("figures/return_error", path, state)
 
     def curves(state: RunState, phase: Phase) -> None:
         path = plot_fit_curves(state.results.get("curves", {}), figures / "learning_curves.png")

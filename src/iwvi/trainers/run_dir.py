@@ -143,8 +143,8 @@ def make_offline_data(config: RunConfig, run_dir: Path) -> tuple[TaskFamily, Ten
         num_transitions=config.data.num_transitions,
         seed=config.seed,
         device=config.device,
+        action_scale=config.data.action_scale,
     )
-    save_dataset(
-        data, path, info={"task": config.task, "variant": config.variant, "seed": config.seed}
-    )
+    info = {"task": config.task, "variant": config.variant, "seed": config.seed}
+    save_dataset(data, path, info={**info, "action_scale": config.data.action_scale})
     return family, data

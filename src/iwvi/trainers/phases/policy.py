@@ -11,6 +11,7 @@ import torch
 
 from iwvi.config import eval_kwargs
 from iwvi.evaluation.bounds import evaluate_bounds
+from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
 from iwvi.objectives.penalty import PenaltyLoss
 from iwvi.planning import paired_difference
@@ -151,10 +152,13 @@ class Plan(Phase):
 
 @dataclass(frozen=True)
 class Evaluate(Phase):
-    """The policy in 100 fresh real tasks (SPEC §8), the belief updated online.
+    """The policy in 100 fresh real tasks (SPEC §8), the belief updated online; then how
+    wrong the model is where the policy goes: its real against its predicted return in each
+    offline task (:func:`~iwvi.evaluation.prediction.planned_return_error`, an analysis
+    that reads the tasks' true parameters, skipped when the data have none).
 
-    Reads the policy and the belief; writes ``last_evaluation`` and
-    ``results["iterations"][k]["eval"]``.
+    Reads the policy, the belief, ``model`` and ``task_loc``; writes ``last_evaluation``,
+    ``results["iterations"][k]["eval"]`` and ``results["iterations"][k]["return_error"]``.
 
     Example:
         >>> Evaluate("it1/evaluation", iteration=1).hook
@@ -174,8 +178,25 @@ class Evaluate(Phase):
                 f"{len(bad)} of {result.per_task.numel()} tasks (first: task {bad[0]})"
             )
         state.last_evaluation = result
-        state.iteration(self.iteration)["eval"] = result.summary()
+        record = state.iteration(self.iteration)
+        record["eval"] = result.summary()
         context.log_scalar(f"it{self.iteration}/eval/return", result.mean, state.completed)
+        if "task_params" not in state.data.keys():
+            return state  # a dataset without the true parameters: no model-error analysis
+        error = planned_return_error(
+            context.family,
+            state.model,
+            state.task_loc,
+            state.data["task_params"][:, 0],
+            belief,
+            policy,
+            gamma=context.config.gamma,
+            seed=context.config.seed,
+            state_bound=state.state_bound,
+        ).summary()
+        record["return_error"] = error
+        for key in ("return_mae", "return_bias"):
+            context.log_scalar(f"it{self.iteration}/eval/{key}", error[key], state.completed)
         return state
 
 
