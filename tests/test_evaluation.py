@@ -81,3 +81,31 @@ def test_an_oracle_with_the_true_parameters_beats_random():
     blind = evaluate_in_real_bamdp(family, pendulum_swing_up_policy(), num_tasks=100)
     assert o.mean > r.mean + 30
     assert o.mean >= blind.mean - 1.0  # knowing c does not hurt
+
+
+def test_the_oracle_keeps_its_best_checked_iterate_by_its_own_objective():
+    from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
+    from iwvi.planning import SACConfig
+    from iwvi.tasks import ViscousPendulum
+
+    family = ViscousPendulum()
+    sac = SACConfig(
+        hidden=(16, 16),
+        batch_size=16,
+        warmup_transitions=16,
+        total_transitions=96,
+        num_envs=4,
+        check_every=32,
+    )
+    objective = oracle_objective(family, episodes=4, gamma=0.99, seed=5)
+    kwargs = {"num_tasks": 3, "seed": 0}
+    torch.manual_seed(0)
+    out = evaluate_bounds(family, kwargs, random=False, oracle_sac=sac, objective=objective)
+    checks = out["oracle"]["checks"]
+    assert [c["transitions"] for c in checks] == [32, 64, 96]
+    best = max(checks, key=lambda c: c["mean"])
+    assert out["oracle"]["kept_transitions"] == best["transitions"]
+    # without an objective: the last iterate, no checks recorded
+    torch.manual_seed(0)
+    plain = evaluate_bounds(family, kwargs, random=False, oracle_sac=sac)
+    assert "checks" not in plain["oracle"] and len(plain["oracle"]["per_task"]) == 3

@@ -239,6 +239,10 @@ class BoundsConfig:
     """train and evaluate SAC in the real family with the true parameters in its state"""
     oracle_transitions: int = 100_000
     """SAC budget of the oracle"""
+    oracle_best_iterate: bool = True
+    """with sac.check_every, the oracle returns its best checked iterate by its discounted
+    return on objective.episodes real episodes (tasks and starts drawn apart from the
+    evaluation's); False: its last iterate"""
 
     def __post_init__(self) -> None:
         check_field(self, "oracle_transitions", self.oracle_transitions > 0, "> 0")

@@ -8,11 +8,11 @@ import torch
 from torchrl.envs.utils import RandomPolicy
 
 from iwvi.evaluation.real import evaluate_in_real_bamdp
-from iwvi.planning import SACConfig, SACPlanner
+from iwvi.planning import ObjectiveEstimator, SACConfig, SACPlanner
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
 
-__all__ = ["ORACLE_OBS_KEYS", "evaluate_bounds", "train_oracle"]
+__all__ = ["ORACLE_OBS_KEYS", "evaluate_bounds", "oracle_objective", "train_oracle"]
 
 ORACLE_OBS_KEYS = ("observation", "task_params")
 """The oracle sees the state and the true task parameters."""
@@ -26,12 +26,38 @@ def train_oracle(
     device="cpu",
     gamma: float = 0.99,
     seed: int = 0,
+    objective: ObjectiveEstimator | None = None,
 ) -> SACPlanner:
-    """SAC in the real task family with the true parameters appended to the state."""
+    """SAC in the real task family with the true parameters appended to the state; with
+    ``objective`` (and ``sac.check_every``), its best checked iterate by that estimate."""
     env = TaskFamilyEnv(family, batch_size=[sac.num_envs or 1], device=device)
-    planner = SACPlanner(env, sac, obs_keys=ORACLE_OBS_KEYS, logger=logger, gamma=gamma, seed=seed)
+    planner = SACPlanner(
+        env,
+        sac,
+        obs_keys=ORACLE_OBS_KEYS,
+        logger=logger,
+        objective=objective,
+        log_prefix="oracle/sac",
+        gamma=gamma,
+        seed=seed,
+    )
     planner.train(progress=progress)
     return planner
+
+
+def oracle_objective(
+    family: TaskFamily, episodes: int, gamma: float, seed: int, device="cpu"
+) -> ObjectiveEstimator:
+    """The oracle's training objective: its discounted return on ``episodes`` real episodes
+    whose tasks and starts come from ``seed`` (pick one apart from the evaluation's).
+
+    Example:
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> oracle_objective(ViscousPendulum(), episodes=4, gamma=0.99, seed=1).num_episodes
+        4
+    """
+    env = TaskFamilyEnv(family, batch_size=[episodes], device=device)
+    return ObjectiveEstimator(env, gamma, seed=seed)
 
 
 def evaluate_bounds(
@@ -41,11 +67,14 @@ def evaluate_bounds(
     oracle_sac: SACConfig | None = None,
     progress: bool = True,
     device="cpu",
+    objective: ObjectiveEstimator | None = None,
 ) -> dict[str, dict]:
     """Evaluates a uniform-random policy and (with ``oracle_sac``) a trained oracle.
 
     ``eval_kwargs`` go to :func:`~iwvi.evaluation.evaluate_in_real_bamdp` (same tasks as the
-    methods: the same ``num_tasks`` and ``seed``).
+    methods: the same ``num_tasks`` and ``seed``). With ``objective``
+    (:func:`oracle_objective`) the oracle keeps its best checked iterate and the result
+    records its checks (``oracle["checks"]``, ``oracle["kept_transitions"]``).
 
     Example:
         >>> from iwvi.tasks import ViscousPendulum
@@ -61,6 +90,11 @@ def evaluate_bounds(
         bounds["random"] = evaluate_in_real_bamdp(family, policy, **eval_kwargs).summary()
     if oracle_sac is not None:
         seed, gamma = int(torch.randint(2**31 - 1, ())), eval_kwargs.get("gamma", 0.99)
-        oracle = train_oracle(family, oracle_sac, progress, device=device, gamma=gamma, seed=seed)
+        oracle = train_oracle(
+            family, oracle_sac, progress, device=device, gamma=gamma, seed=seed, objective=objective
+        )
         bounds["oracle"] = evaluate_in_real_bamdp(family, oracle.policy, **eval_kwargs).summary()
+        if oracle.kept_check is not None:
+            bounds["oracle"]["checks"] = [check._asdict() for check in oracle.checks]
+            bounds["oracle"]["kept_transitions"] = oracle.kept_check.transitions
     return bounds

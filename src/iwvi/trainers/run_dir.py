@@ -44,10 +44,11 @@ FORMER_BEHAVIOUR = {
     "sac.angle_features": False,
     "sac.check_every": 0,
     "objective.accept_if_not_worse": False,
+    "bounds.oracle_best_iterate": False,
 }
 """Fields added with a default that changed what a run does, and the value that gives the
-behaviour of runs saved before they existed (the first four: commit b9dc89a; the last three:
-the monotone MM loop). Other added fields default to
+behaviour of runs saved before they existed (the first four: commit b9dc89a; the next three:
+the monotone MM loop; the last: the oracle's best iterate). Other added fields default to
 the earlier behaviour."""
 
 

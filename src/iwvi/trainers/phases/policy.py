@@ -10,7 +10,7 @@ from typing import Any, ClassVar
 import torch
 
 from iwvi.config import eval_kwargs
-from iwvi.evaluation.bounds import evaluate_bounds
+from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
 from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
 from iwvi.objectives.penalty import PenaltyLoss
@@ -202,7 +202,8 @@ class Evaluate(Phase):
 
 @dataclass(frozen=True)
 class Bounds(Phase):
-    """The random-policy and (optionally) oracle returns on the evaluation tasks.
+    """The random-policy and (optionally) oracle returns on the evaluation tasks; the oracle
+    keeps its best checked iterate with ``bounds.oracle_best_iterate`` and ``sac.check_every``.
 
     Writes ``results["bounds"]``.
 
@@ -213,11 +214,15 @@ class Bounds(Phase):
 
     def run(self, state: RunState, context: RunContext) -> RunState:
         config = context.config
-        oracle = None
+        oracle, objective = None, None
         if config.bounds.oracle:
             oracle = dataclasses.replace(
                 config.sac, total_transitions=config.bounds.oracle_transitions
             )
+            if config.bounds.oracle_best_iterate and config.sac.check_every:
+                seed = config.objective.seed + config.seed + 1  # apart from the evaluation's
+                episodes, device = config.objective.episodes, context.device
+                objective = oracle_objective(context.family, episodes, config.gamma, seed, device)
         state.results["bounds"] = evaluate_bounds(
             context.family,
             eval_kwargs(config, context.device),
@@ -225,6 +230,7 @@ class Bounds(Phase):
             oracle_sac=oracle,
             progress=config.progress,
             device=context.device,
+            objective=objective,
         )
         return state
 
