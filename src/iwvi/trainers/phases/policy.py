@@ -108,13 +108,23 @@ class Plan(Phase):
         seed = int(torch.randint(2**31 - 1, ()))
         planner = context.planner(state, init, seed, f"it{self.iteration}/sac")
         saved = state.phase_progress
+        before = {"diverged": 0, "non_finite": 0}  # diverged steps before a resume
         if saved is not None and saved["phase"] == self.name:
             planner.load_phase_state(saved["planner"])
+            before = saved["divergence"]
             resumed = state.phase_record(self.name).setdefault("resumed_at", [])
             resumed.append(planner.transitions)
 
+        def divergence() -> dict[str, int]:
+            counts = planner.env.divergence_counts()
+            return {key: counts[key] + before[key] for key in counts}
+
         def save_progress(planner_state: dict[str, Any]) -> None:
-            state.phase_progress = {"phase": self.name, "planner": planner_state}
+            state.phase_progress = {
+                "phase": self.name,
+                "planner": planner_state,
+                "divergence": divergence(),
+            }
             context.checkpoint()
 
         every = config.checkpoint_every if context.checkpoint is not None else 0
@@ -122,7 +132,7 @@ class Plan(Phase):
             progress=config.progress, checkpoint=save_progress, checkpoint_every=every
         )
         state.phase_record(self.name)["bf16"] = planner.bf16
-        record_divergence(self.name, planner.env.divergence_counts(), stats, state.results)
+        record_divergence(self.name, divergence(), stats, state.results)
         planned = planner.warm_start_state()
         bad = [k for k, v in planned["policy"].items() if not torch.isfinite(v).all()]
         if bad:
