@@ -1,16 +1,18 @@
 """Collects finished runs into results/ and the generated tables of docs/results.md.
 
 First it copies every finished run under ``<runs>`` into ``results/`` (without the per-epoch
-learning curves): ``<runs>/joint/<task>/seed*/results.json`` (Table 1: two-stage = iteration 1,
-joint = the last iteration, paired on the same evaluation tasks) to
-``results/<task>/joint_seed<k>.json``, ``<runs>/bounds/<task>/seed0/bounds.json`` (the oracle,
-from recipes/bounds.py) to ``results/<task>/bounds_seed0.json`` and
-``<runs>/policy_evaluation/pendulum/seed*`` (Sect. V-A) to
-``results/pendulum/policy_evaluation_seed<k>.json``. The tables are then made from
-``results/``, so runs recorded there earlier count even when their run directories are gone.
-It copies the paper's figures from the seed-0 runs to ``docs/figures/`` and rewrites the part
-of docs/results.md between the ``<!-- generated:begin -->`` and ``<!-- generated:end -->``
-markers; the text around them is left as written.
+learning curves), by *study*: none (``preset=default``), ``paper`` (``preset=paper``: run_dir
+``runs/<name>/paper/<task>/seed<k>``) or a covariate-shift regime ``shift_*``:
+``<runs>/joint[/<study>]/<task>/seed<k>/results.json`` (two-stage = iteration 1, joint = the
+last, paired on the same evaluation tasks) to ``results[/<study>]/<task>/joint_seed<k>.json``;
+``<runs>/bounds[/paper]/<task>/seed<k>/bounds.json`` (the oracle, recipes/bounds.py) to
+``results[/paper]/<task>/bounds_seed<k>.json`` (a study without its own uses ``results/<task>``'s);
+``<runs>/policy_evaluation[/<study>]/pendulum/seed<k>`` (Sect. V-A; the study may also be
+``default``) to ``results[/<study>]/pendulum/policy_evaluation_seed<k>.json``.
+
+The tables are made from ``results/`` (runs recorded there earlier count even when their run
+directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``
+and rewrites docs/results.md between the ``<!-- generated:begin/end -->`` markers.
 
     python recipes/report.py                # from ./runs
     python recipes/report.py --runs /elsewhere/runs
@@ -22,29 +24,57 @@ import argparse
 import json
 import math
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- generated:begin -->", "<!-- generated:end -->"
 TASKS = ("pendulum", "cartpole")
+SHIFT = "shift_"
+"""Covariate-shift regimes: the study directories whose name starts with this."""
 PAPER = {"pendulum": (-53.99, -11.26), "cartpole": (-58.49, -17.77)}
 """Table 1 of the paper: (two-stage, joint), mean over 5 seeds."""
-FIGURES = {
+PE = "policy_evaluation"
+_DEFAULT_FIGURES = {
     # (run kind, task, figure in the run dir) -> name under docs/figures
-    ("policy_evaluation", "pendulum", "fig1_standard_vi_behaviour.png"): "fig1_standard_vi.png",
-    ("policy_evaluation", "pendulum", "fig2_iw_vi_behaviour.png"): "fig2_iw_vi.png",
-    ("policy_evaluation", "pendulum", "fig3_log_w.png"): "fig3_log_w.png",
-    (
-        "policy_evaluation",
-        "pendulum",
-        "fig4_standard_vi_mu_vs_viscosity.png",
-    ): "fig4_mu_standard_vi.png",
-    ("policy_evaluation", "pendulum", "fig5_iw_vi_mu_vs_viscosity.png"): "fig5_mu_iw_vi.png",
+    (PE, "pendulum", "fig1_standard_vi_behaviour.png"): "fig1_standard_vi.png",
+    (PE, "pendulum", "fig2_iw_vi_behaviour.png"): "fig2_iw_vi.png",
+    (PE, "pendulum", "fig3_log_w.png"): "fig3_log_w.png",
+    (PE, "pendulum", "fig4_standard_vi_mu_vs_viscosity.png"): "fig4_mu_standard_vi.png",
+    (PE, "pendulum", "fig5_iw_vi_mu_vs_viscosity.png"): "fig5_mu_iw_vi.png",
     ("joint", "pendulum", "it1_evaluation_trajectories.png"): "fig6_two_stage_trajectories.png",
     ("joint", "pendulum", "it2_evaluation_trajectories.png"): "fig7_joint_trajectories.png",
     ("joint", "cartpole", "it1_evaluation_trajectories.png"): "cartpole_two_stage_trajectories.png",
     ("joint", "cartpole", "it2_evaluation_trajectories.png"): "cartpole_joint_trajectories.png",
 }
+FIGURES = {
+    **_DEFAULT_FIGURES,
+    # the same figures from the preset=paper runs, as <name>_paper.png
+    **{
+        (kind, f"paper/{task}", name): target.replace(".png", "_paper.png")
+        for (kind, task, name), target in _DEFAULT_FIGURES.items()
+    },
+}
+SUMMARY_COLUMNS = (
+    *("task", "seeds", "random", "two-stage", "joint", "paired joint − two-stage"),
+    *("joint better / tie / worse", "oracle (seeds)", "gap closed: two-stage / joint"),
+)
+SEED_COLUMNS = (
+    *("task", "seed", "two-stage", "joint", "paired", "verdict", "model return MAE it1 / it2"),
+    *("model return bias it1 / it2", "MM kept new policy", "κ̃ it1 / it2", "wall time (min)"),
+)
+POLICY_COLUMNS = (
+    *("seed", "return MAE, standard VI", "return MAE, IW-VI", "RMSE standard / IW"),
+    "Spearman ρ(μ, viscosity), absolute (the sign of z is arbitrary): standard / IW",
+)
+TABLE1_LEGEND = [
+    "Discounted return (γ = 0.99) over 100 fresh real tasks per seed, deterministic policy, online",
+    "belief. Cells: mean ± s.e. across seeds. Paired: joint − two-stage on the same tasks, per seed",
+    "(mean ± s.e. over the tasks; joint better if the mean > 2 s.e., worse if < −2 s.e., else tie),",
+    "then mean ± s.e. of the per-seed means. Oracle: mean ± s.e. over its seeds. Gap closed:",
+    "(return − random) / (oracle − random). Model return MAE / bias: predicted − real return of the",
+    "iteration's policy over the offline tasks. MM kept new policy: the MM step's test. —: absent.",
+]
 
 
 def mean_se(values: list[float]) -> tuple[float, float]:
@@ -62,141 +92,259 @@ def mean_se(values: list[float]) -> tuple[float, float]:
     return mean, math.sqrt(var / n)
 
 
-def fmt(mean: float, se: float | None = None) -> str:
-    """``−9.43 ± 0.41`` (a real minus sign; no ``±`` without an error)."""
-    text = f"{mean:.2f}".replace("-", "−")
+def fmt(mean: float, se: float | None = None, signed: bool = False) -> str:
+    """``−9.43 ± 0.41`` (a real minus sign; no ``±`` without an error; ``+`` if ``signed``).
+
+    Example:
+        >>> fmt(-9.432, 0.41), fmt(0.5, math.nan, signed=True)
+        ('−9.43 ± 0.41', '+0.50')
+    """
+    text = f"{mean:+.2f}" if signed else f"{mean:.2f}"
+    text = text.replace("-", "−")
     if se is not None and math.isfinite(se):
         text += f" ± {se:.2f}"
     return text
 
 
-def _load(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.exists() else None
+def verdict(mean: float, stderr: float) -> str:
+    """One seed's paired test of joint − two-stage: beyond two standard errors either way.
+
+    Example:
+        >>> verdict(0.5, 0.2), verdict(0.3, 0.2), verdict(-0.5, 0.2)
+        ('joint better', 'tie', 'joint worse')
+    """
+    if mean > 2 * stderr:
+        return "joint better"
+    return "joint worse" if mean < -2 * stderr else "tie"
 
 
 def _seed_dirs(root: Path) -> list[tuple[int, Path]]:
-    found = [(int(p.name[4:]), p) for p in root.glob("seed*") if p.name[4:].isdigit()]
-    return sorted(found)
+    return sorted((int(p.name[4:]), p) for p in root.glob("seed*") if p.name[4:].isdigit())
+
+
+def _regimes(root: Path, also: tuple[str, ...] = ()) -> list[str]:
+    """The sub-directories of ``root`` named ``shift_*`` (or in ``also``), sorted."""
+    names = (p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else ()
+    return sorted(n for n in names if n.startswith(SHIFT) or n in also)
 
 
 def _recorded(results: Path, task: str, kind: str) -> list[tuple[int, dict]]:
     """``(seed, result)`` of every ``results/<task>/<kind>_seed<k>.json``, by seed."""
     prefix = f"{kind}_seed"
-    found = []
-    for path in (results / task).glob(f"{prefix}*.json"):
-        seed = path.stem[len(prefix) :]
-        if seed.isdigit():
-            found.append((int(seed), json.loads(path.read_text())))
-    return sorted(found, key=lambda item: item[0])
+    paths = {p.stem[len(prefix) :]: p for p in (results / task).glob(f"{prefix}*.json")}
+    seeds = sorted((int(seed), p) for seed, p in paths.items() if seed.isdigit())
+    return [(seed, json.loads(p.read_text())) for seed, p in seeds]
 
 
-def _copy_result(result: dict, dest: Path) -> None:
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    slim = {k: v for k, v in result.items() if k != "curves"}
-    dest.write_text(json.dumps(slim, indent=1) + "\n")
+def _copy_runs(src: Path, dest: Path, file: str, kind: str, done: Callable[[dict], bool]) -> None:
+    """``src/seed<k>/<file>`` to ``dest/<kind>_seed<k>.json`` where ``done(result)``."""
+    for seed, path in _seed_dirs(src):
+        result = json.loads((path / file).read_text()) if (path / file).exists() else {}
+        if result and done(result):
+            dest.mkdir(parents=True, exist_ok=True)
+            slim = {k: v for k, v in result.items() if k != "curves"}
+            (dest / f"{kind}_seed{seed}.json").write_text(json.dumps(slim, indent=1) + "\n")
 
 
 def collect(runs: Path, out_results: Path) -> None:
     """Copies every finished run under ``runs`` into ``out_results`` (see the module doc)."""
-    for task in TASKS:
-        for seed, path in _seed_dirs(runs / "joint" / task):
-            result = _load(path / "results.json")
-            if result is not None and "joint_return" in result:
-                _copy_result(result, out_results / task / f"joint_seed{seed}.json")
-        bounds = _load(runs / "bounds" / task / "seed0" / "bounds.json")
-        if bounds is not None:
-            _copy_result(bounds, out_results / task / "bounds_seed0.json")
-    for seed, path in _seed_dirs(runs / "policy_evaluation" / "pendulum"):
-        result = _load(path / "results.json")
-        if result is not None and "iw_vi" in result.get("prediction", {}):
-            _copy_result(result, out_results / "pendulum" / f"policy_evaluation_seed{seed}.json")
+    kinds = {  # kind: (its file, studies, tasks, whether a result is finished)
+        "joint": ("results.json", _regimes(runs / "joint"), TASKS, lambda r: "joint_return" in r),
+        "bounds": ("bounds.json", [], TASKS, lambda r: True),
+        PE: ("results.json", _regimes(runs / PE, ("default",)), ("pendulum",), _predicted),
+    }
+    for kind, (file, regimes, tasks, done) in kinds.items():
+        for study in ("", "paper", *regimes):
+            for task in tasks:
+                src, dest = runs / kind / study / task, out_results / study / task
+                _copy_runs(src, dest, file, kind, done)
 
 
-def table1(results: Path) -> list[str]:
-    lines = ["## Table 1 (generated)", ""]
-    lines += [
-        "Discounted return (γ = 0.99) over 100 fresh real tasks per seed, deterministic policy,",
-        "online belief. Cells: mean over seeds ± standard error across seeds. Paired: joint −",
-        "two-stage on the same tasks, per seed, then mean ± standard error across seeds.",
-        "Gap closed: (return − random) / (oracle − random).",
-        "",
-        "| task | seeds | random | two-stage | joint | paired joint − two-stage | oracle (seed 0) "
-        "| gap closed: two-stage / joint | paper two-stage / joint |",
-        "|---|---|---|---|---|---|---|---|---|",
+def _predicted(result: dict) -> bool:
+    return "iw_vi" in result.get("prediction", {})
+
+
+def oracle(results: Path, study: str, task: str) -> tuple[float, float, int] | None:
+    """Mean, s.e. and number of seeds of the oracle's return on ``task``: the study's own
+    ``bounds_seed<k>.json`` files, else those of ``results/<task>/``; ``None`` without any.
+
+    Example:
+        >>> oracle(Path("/nonexistent"), "paper", "pendulum") is None
+        True
+    """
+    for root in dict.fromkeys((results / study, results)):
+        values = [b["oracle"]["mean"] for _, b in _recorded(root, task, "bounds") if "oracle" in b]
+        if values:
+            return (*mean_se(values), len(values))
+    return None
+
+
+def _header(columns: tuple[str, ...]) -> list[str]:
+    return ["| " + " | ".join(columns) + " |", "|---" * len(columns) + "|"]
+
+
+def _not_run(where: Path) -> str:
+    return f"Not run yet (no `{Path('results', where).as_posix()}`)."
+
+
+def _per_iteration(its: dict, key: str, show: Callable, skip_first: bool = False) -> str:
+    """``show(its[k][a][b])`` for ``key = "a/b"`` per iteration ``k``, joined by `` / ``;
+    ``—`` where absent, and for the whole cell where every iteration lacks it."""
+    cells = []
+    for k in sorted(its, key=int)[1 if skip_first else 0 :]:
+        value = its[k]
+        for part in key.split("/"):
+            value = value.get(part) if isinstance(value, dict) else None
+        cells.append(value)
+    if all(c is None for c in cells):
+        return "—"
+    return " / ".join("—" if c is None else show(c) for c in cells)
+
+
+def _seed_row(task: str, seed: int, r: dict) -> str:
+    its, p = r["iterations"], r["paired_difference"]
+    mae = _per_iteration(its, "return_error/return_mae", fmt)
+    bias = _per_iteration(its, "return_error/return_bias", lambda v: fmt(v, signed=True))
+    kappas = " / ".join(f"{its[k]['kappa']:.2e}" for k in ("1", "2") if k in its)
+    mm = _per_iteration(its, "mm/accepted", lambda v: "yes" if v else "no", skip_first=True)
+    return (
+        f"| {task} | {seed} | {fmt(r['two_stage_return'])} | {fmt(r['joint_return'])} | "
+        f"{fmt(p['mean'], p['stderr'], signed=True)} | {verdict(p['mean'], p['stderr'])} | "
+        f"{mae} | {bias} | {mm} | {kappas} | "
+        f"{r['total_seconds'] / 60:.1f} |"
+    )
+
+
+def _counts(rows: list[tuple[int, dict]]) -> tuple[int, int, int]:
+    """Seeds where joint is better, ties and is worse."""
+    verdicts = [
+        verdict(r["paired_difference"]["mean"], r["paired_difference"]["stderr"]) for _, r in rows
     ]
-    per_seed = ["", "### Per seed", ""]
-    per_seed += [
-        "| task | seed | two-stage | joint | paired | κ̃ it1 / it2 | wall time (min) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for task in TASKS:
-        rows = _recorded(results, task, "joint")
-        bounds = _load(results / task / "bounds_seed0.json")
+    return tuple(verdicts.count(v) for v in ("joint better", "tie", "joint worse"))
+
+
+def _seeds(n: int) -> str:
+    return f"{n} seed{'s' if n > 1 else ''}"
+
+
+def _summary_row(task: str, rows: list[tuple[int, dict]], bound, paper: bool) -> str:
+    two = mean_se([r["two_stage_return"] for _, r in rows])
+    joint = mean_se([r["joint_return"] for _, r in rows])
+    paired = mean_se([r["paired_difference"]["mean"] for _, r in rows])
+    random_ = [r["bounds"]["random"]["mean"] for _, r in rows if "random" in r["bounds"]]
+    r_mean = mean_se(random_)[0] if random_ else math.nan
+    gap, oracle_cell = "—", "—"
+    if bound is not None:
+        o_mean, o_se, n = bound
+        oracle_cell = f"{fmt(o_mean, o_se)} ({_seeds(n)})"
+        if random_:
+            span = o_mean - r_mean
+            gap = f"{(two[0] - r_mean) / span:.2f} / {(joint[0] - r_mean) / span:.2f}"
+    row = (
+        f"| {task} | {len(rows)} | {fmt(r_mean)} | {fmt(*two)} | **{fmt(*joint)}** | "
+        f"{fmt(*paired, signed=True)} | {' / '.join(map(str, _counts(rows)))} | "
+        f"{oracle_cell} | {gap} |"
+    )
+    return row + (f" {' / '.join(fmt(v) for v in PAPER[task])} |" if paper else "")
+
+
+def verdict_line(task: str, rows: list[tuple[int, dict]]) -> str:
+    """The plain-facts sentence of one task's paired tests.
+
+    Example:
+        >>> run = lambda m, s: {"paired_difference": {"mean": m, "stderr": s}}
+        >>> verdict_line("pendulum", [(0, run(1.0, 0.1)), (1, run(0.0, 0.1))])
+        'pendulum: joint better on 1 of 2 seeds, tie on 1, worse on 0; mean paired +0.50 ± 0.50.'
+    """
+    better, tie, worse = _counts(rows)
+    paired = mean_se([r["paired_difference"]["mean"] for _, r in rows])
+    return (
+        f"{task}: joint better on {better} of {_seeds(len(rows))}, "
+        f"tie on {tie}, worse on {worse}; mean paired {fmt(*paired, signed=True)}."
+    )
+
+
+def joint_table(results: Path, study: str, heading: str, paper: bool = False) -> list[str]:
+    """One Table-1-like study (``results/<study>/<task>/joint_seed<k>.json``): its summary
+    table, one verdict sentence per task and the per-seed table."""
+    found = {task: _recorded(results / study, task, "joint") for task in TASKS}
+    lines = ["", heading, ""]
+    if not any(found.values()):
+        return [*lines, _not_run(Path(study, "<task>", "joint_seed<k>.json"))]
+    summary = SUMMARY_COLUMNS + (("paper two-stage / joint",) if paper else ())
+    lines += _header(summary)
+    per_seed, verdicts = ["", "Per seed:", "", *_header(SEED_COLUMNS)], [""]
+    for task, rows in found.items():
         if not rows:
-            lines.append(f"| {task} | 0 | | not run yet | | | | | |")
+            lines.append(f"| {task} | 0 | | not run yet |" + " |" * (len(summary) - 4))
             continue
-        two = [r["two_stage_return"] for _, r in rows]
-        joint = [r["joint_return"] for _, r in rows]
-        paired = [r["paired_difference"]["mean"] for _, r in rows]
-        random_ = [r["bounds"]["random"]["mean"] for _, r in rows if "random" in r["bounds"]]
-        oracle = bounds["oracle"]["mean"] if bounds and "oracle" in bounds else None
-        r_mean = mean_se(random_)[0] if random_ else math.nan
-        gap = "—"
-        if oracle is not None and random_:
-            span = oracle - r_mean
-            gap = f"{(mean_se(two)[0] - r_mean) / span:.2f} / {(mean_se(joint)[0] - r_mean) / span:.2f}"
-        paper = " / ".join(fmt(v) for v in PAPER[task])
+        lines.append(_summary_row(task, rows, oracle(results, study, task), paper))
+        verdicts.append(f"- {verdict_line(task, rows)}")
+        per_seed += [_seed_row(task, seed, r) for seed, r in rows]
+    return lines + verdicts + per_seed
+
+
+def joint_studies(results: Path) -> list[str]:
+    """Table 1 at both presets, then one table per covariate-shift regime."""
+    lines = ["## Table 1 (generated)", "", *TABLE1_LEGEND]
+    lines += joint_table(results, "", "### preset=default", paper=True)
+    lines += joint_table(results, "paper", "### preset=paper", paper=True)
+    lines += ["", "## Covariate shift (generated)", ""]
+    lines.append("Layout as in Table 1; only the offline data differ from preset=default.")
+    regimes = [
+        s for s in _regimes(results) if any(_recorded(results / s, t, "joint") for t in TASKS)
+    ]
+    for regime in regimes:
+        lines += joint_table(results, regime, f"### Regime `{regime}`")
+    return (
+        lines
+        if regimes
+        else [*lines, "", _not_run(Path(f"{SHIFT}*", "<task>", "joint_seed<k>.json"))]
+    )
+
+
+def _spearman_cell(result: dict) -> str:
+    spearman = result.get("encoder_spearman", {})
+    fits = sorted(spearman, key=lambda name: ("iw" in name, name))
+    if not fits:  # no encoder correlations recorded
+        return "—"
+    first, last = (abs(spearman[f]["z0_vs_viscosity"]) for f in (fits[0], fits[-1]))
+    return f"{first:.2f} / {last:.2f}"
+
+
+def policy_table(results: Path, study: str) -> list[str]:
+    """The policy-evaluation seeds of one study (``results/<study>/pendulum/``)."""
+    title = {"": "preset=default", "paper": "preset=paper"}.get(study, f"regime `{study}`")
+    lines = ["", f"### {title}", ""]
+    found = _recorded(results / study, "pendulum", PE)
+    if not found:
+        return [*lines, _not_run(Path(study, "pendulum", f"{PE}_seed<k>.json"))]
+    lines += _header(POLICY_COLUMNS)
+    for seed, result in found:
+        pred = result["prediction"]
         lines.append(
-            f"| {task} | {len(rows)} | {fmt(r_mean)} | {fmt(*mean_se(two))} | "
-            f"**{fmt(*mean_se(joint))}** | {fmt(*mean_se(paired))} | "
-            f"{fmt(oracle) if oracle is not None else '—'} | {gap} | {paper} |"
+            f"| {seed} | {pred['standard_vi']['return_mae']:.2f} | {pred['iw_vi']['return_mae']:.2f} "
+            f"| {pred['standard_vi']['return_rmse']:.2f} / {pred['iw_vi']['return_rmse']:.2f} "
+            f"| {_spearman_cell(result)} |"
         )
-        for seed, r in rows:
-            its = r["iterations"]
-            kappas = " / ".join(f"{its[k]['kappa']:.2e}" for k in ("1", "2") if k in its)
-            p = r["paired_difference"]
-            per_seed.append(
-                f"| {task} | {seed} | {fmt(r['two_stage_return'])} | {fmt(r['joint_return'])} | "
-                f"{fmt(p['mean'], p['stderr'])} | {kappas} | {r['total_seconds'] / 60:.1f} |"
-            )
-    return lines + per_seed
+    standard, iw = (
+        fmt(*mean_se([r["prediction"][label]["return_mae"] for _, r in found]))
+        for label in ("standard_vi", "iw_vi")
+    )
+    return [*lines, f"| **mean ± s.e.** | **{standard}** | **{iw}** | | |"]
 
 
 def policy_evaluation(results: Path) -> list[str]:
+    """Policy evaluation at both presets, then per regime (``default``/``shift_*``) run."""
     lines = ["", "## Policy evaluation (generated)", ""]
     lines += [
         "Target policy: swing-up with a PD catch designed for zero viscosity, from (π, 0), in",
         "each of the 100 offline tasks. Return error: |predicted − real| discounted return per",
         "task (prediction = mean of 8 model samples with z = μ_m), averaged over the 100 tasks.",
-        "",
-        "| seed | return MAE, standard VI | return MAE, IW-VI | RMSE standard / IW | "
-        "Spearman ρ(μ, viscosity), absolute (the sign of z is arbitrary): standard / IW |",
-        "|---|---|---|---|---|",
     ]
-    maes = {"standard_vi": [], "iw_vi": []}
-    for seed, result in _recorded(results, "pendulum", "policy_evaluation"):
-        pred = result["prediction"]
-        for label in maes:
-            maes[label].append(pred[label]["return_mae"])
-        spearman = result.get("encoder_spearman", {})
-        fits = sorted(spearman, key=lambda name: ("iw" in name, name))
-        rho = (
-            f"{abs(spearman[fits[0]]['z0_vs_viscosity']):.2f} / "
-            f"{abs(spearman[fits[-1]]['z0_vs_viscosity']):.2f}"
-            if fits
-            else "—"
-        )
-        lines.append(
-            f"| {seed} | {pred['standard_vi']['return_mae']:.2f} | {pred['iw_vi']['return_mae']:.2f} "
-            f"| {pred['standard_vi']['return_rmse']:.2f} / {pred['iw_vi']['return_rmse']:.2f} | {rho} |"
-        )
-    if maes["iw_vi"]:
-        lines.append(
-            f"| **mean ± s.e.** | **{fmt(*mean_se(maes['standard_vi']))}** | "
-            f"**{fmt(*mean_se(maes['iw_vi']))}** | | |"
-        )
-    else:
-        lines.append("| not run yet | | | | |")
+    regimes = [s for s in _regimes(results, ("default",)) if _recorded(results / s, "pendulum", PE)]
+    for study in ("", "paper", *regimes):
+        lines += policy_table(results, study)
     return lines
 
 
@@ -206,11 +354,9 @@ def copy_figures(runs: Path, dest: Path) -> list[str]:
     lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
     for (kind, task, name), target in FIGURES.items():
-        finished = [
-            (s, p) for s, p in _seed_dirs(runs / kind / task) if (p / "results.json").exists()
-        ]
-        sources = [(seed, p / "figures" / name) for seed, p in finished]
-        found = [(seed, source) for seed, source in sources if source.exists()]
+        # the lowest finished seed (with a results.json) that has the figure
+        seeds = [(s, p) for s, p in _seed_dirs(runs / kind / task) if (p / "results.json").exists()]
+        found = [(s, p / "figures" / name) for s, p in seeds if (p / "figures" / name).exists()]
         if found:
             seed, source = found[0]
             shutil.copyfile(source, dest / target)
@@ -241,7 +387,7 @@ def main(argv: list[str] | None = None) -> None:
     if not args.runs.is_dir():
         raise SystemExit(f"--runs {args.runs}: not a directory")
     collect(args.runs, args.results)
-    lines = table1(args.results)
+    lines = joint_studies(args.results)
     lines += policy_evaluation(args.results)
     lines += copy_figures(args.runs, args.doc.parent / "figures")
     write_section(args.doc, lines)
