@@ -287,15 +287,15 @@ def joint_table(results: Path, study: str, heading: str, paper: bool = False) ->
 def joint_studies(results: Path) -> list[str]:
     """Table 1 at both presets, then one table per covariate-shift regime."""
     lines = ["## Table 1 (generated)", "", *TABLE1_LEGEND]
-    lines += joint_table(results, "", "### preset=default", paper=True)
-    lines += joint_table(results, "paper", "### preset=paper", paper=True)
+    lines += joint_table(results, "", "### Table 1, preset=default", paper=True)
+    lines += joint_table(results, "paper", "### Table 1, preset=paper", paper=True)
     lines += ["", "## Covariate shift (generated)", ""]
     lines.append("Layout as in Table 1; only the offline data differ from preset=default.")
     regimes = [
         s for s in _regimes(results) if any(_recorded(results / s, t, "joint") for t in TASKS)
     ]
     for regime in regimes:
-        lines += joint_table(results, regime, f"### Regime `{regime}`")
+        lines += joint_table(results, regime, f"### Covariate shift, regime `{regime}`")
     return (
         lines
         if regimes
@@ -315,7 +315,7 @@ def _spearman_cell(result: dict) -> str:
 def policy_table(results: Path, study: str) -> list[str]:
     """The policy-evaluation seeds of one study (``results/<study>/pendulum/``)."""
     title = {"": "preset=default", "paper": "preset=paper"}.get(study, f"regime `{study}`")
-    lines = ["", f"### {title}", ""]
+    lines = ["", f"### Policy evaluation, {title}", ""]
     found = _recorded(results / study, "pendulum", PE)
     if not found:
         return [*lines, _not_run(Path(study, "pendulum", f"{PE}_seed<k>.json"))]

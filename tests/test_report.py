@@ -17,11 +17,11 @@ def report():
     return module
 
 
-def _run(two, joint, paired, random=-80.0):
+def _run(two, joint, paired, random=-80.0, stderr=0.1):
     return {
         "two_stage_return": two,
         "joint_return": joint,
-        "paired_difference": {"mean": paired, "stderr": 0.1},
+        "paired_difference": {"mean": paired, "stderr": stderr},
         "bounds": {"random": {"mean": random}},
         "iterations": {"1": {"kappa": 1e-4}, "2": {"kappa": 2e-4}},
         "total_seconds": 600.0,
@@ -103,3 +103,157 @@ def test_figures_come_from_the_lowest_finished_seed_that_has_them(report, tmp_pa
     assert (figures / "fig7_joint_trajectories.png").read_bytes() == b"seed 2"
     assert any("fig7_joint_trajectories.png" in line and "seed 2" in line for line in lines)
     assert not (figures / "fig6_two_stage_trajectories.png").exists()
+
+
+def _policy_run(mae_standard, mae_iw):
+    pred = {"return_mae": mae_standard, "return_rmse": mae_standard + 1.0}
+    iw = {"return_mae": mae_iw, "return_rmse": mae_iw + 1.0}
+    return {"prediction": {"standard_vi": pred, "iw_vi": iw}, "curves": {}}
+
+
+def _section(text: str, heading: str) -> list[str]:
+    """The lines of ``text`` from ``heading`` to the next heading of the same or a higher level."""
+    lines = text.splitlines()
+    start = lines.index(heading)
+    level = heading.split(" ")[0]
+    rest = lines[start + 1 :]
+    end = next(
+        (
+            i
+            for i, line in enumerate(rest)
+            if line.startswith("#") and len(line.split(" ")[0]) <= len(level)
+        ),
+        len(rest),
+    )
+    return rest[:end]
+
+
+def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_path):
+    runs, results, doc = tmp_path / "runs", tmp_path / "res", tmp_path / "r.md"
+    _write(runs / "joint" / "pendulum" / "seed0", _run(-10.0, -9.0, 1.0))
+    _write(runs / "joint" / "paper" / "pendulum" / "seed3", _run(-54.0, -12.0, 42.0))
+    _write(runs / "joint" / "shift_a0.3" / "cartpole" / "seed1", _run(-40.0, -30.0, 10.0))
+    _write(runs / "joint" / "previous" / "cartpole" / "seed0", _run(0.0, 0.0, 0.0))  # no regime
+    _write(runs / "policy_evaluation" / "paper" / "pendulum" / "seed2", _policy_run(3.0, 2.0))
+    _write(runs / "policy_evaluation" / "shift_a0.3" / "pendulum" / "seed0", _policy_run(5.0, 1.0))
+    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
+    assert (results / "paper" / "pendulum" / "joint_seed3.json").exists()
+    assert (results / "shift_a0.3" / "cartpole" / "joint_seed1.json").exists()
+    assert (results / "paper" / "pendulum" / "policy_evaluation_seed2.json").exists()
+    assert (results / "shift_a0.3" / "pendulum" / "policy_evaluation_seed0.json").exists()
+    assert not (results / "previous").exists()
+    text = doc.read_text()
+    default = "\n".join(_section(text, "### Table 1, preset=default"))
+    assert "| pendulum | 1 |" in default and "−54.00" not in default
+    paper = "\n".join(_section(text, "### Table 1, preset=paper"))
+    assert "| pendulum | 1 | −80.00 | −54.00 | **−12.00** | +42.00 | 1 / 0 / 0 |" in paper
+    assert "−53.99 / −11.26" in paper and "| cartpole | 0 |" in paper
+    assert "| pendulum | 3 | −54.00 | −12.00 | +42.00 ± 0.10 | joint better |" in paper
+    shift = "\n".join(_section(text, "### Covariate shift, regime `shift_a0.3`"))
+    assert "| cartpole | 1 | −80.00 | −40.00 | **−30.00** | +10.00 | 1 / 0 / 0 |" in shift
+    assert "−58.49" not in shift  # the paper's numbers only beside the two Table 1s
+    assert "### Covariate shift, regime `previous`" not in text
+    # the policy evaluation: preset=default not run yet, then paper, then the regime
+    policy = _section(text, "## Policy evaluation (generated)")
+    assert policy.index("### Policy evaluation, preset=paper") < policy.index(
+        "### Policy evaluation, regime `shift_a0.3`"
+    )
+    assert policy[policy.index("### Policy evaluation, preset=default") + 2].startswith(
+        "Not run yet"
+    )
+    assert "| 2 | 3.00 | 2.00 | 4.00 / 3.00 | — |" in policy
+    assert "| 0 | 5.00 | 1.00 | 6.00 / 2.00 | — |" in policy
+
+
+def test_studies_without_results_say_not_run_yet(report, tmp_path):
+    lines = report.joint_studies(tmp_path) + report.policy_evaluation(tmp_path)
+    not_run = [line for line in lines if line.startswith("Not run yet")]
+    # Table 1 at both presets, the covariate shift, the policy evaluation at both presets
+    assert len(not_run) == 5
+    assert "Not run yet (no `results/paper/<task>/joint_seed<k>.json`)." in not_run
+
+
+@pytest.mark.parametrize(
+    ("mean", "stderr", "expected"),
+    [
+        (0.5, 0.2, "joint better"),
+        (0.4, 0.2, "tie"),  # exactly 2 s.e.: not beyond
+        (-0.39, 0.2, "tie"),
+        (-0.41, 0.2, "joint worse"),
+    ],
+)
+def test_per_seed_verdict_is_beyond_two_standard_errors(report, mean, stderr, expected):
+    assert report.verdict(mean, stderr) == expected
+
+
+def test_verdict_counts_and_sentence_over_seeds(report, tmp_path):
+    results = tmp_path / "res"
+    for seed, (paired, stderr) in enumerate([(1.0, 0.1), (0.1, 0.1), (-1.0, 0.1), (0.3, 0.1)]):
+        path = results / "pendulum" / f"joint_seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(_run(-10.0, -10.0 + paired, paired, stderr=stderr)))
+    lines = report.joint_table(results, "", "### t")
+    row = next(line for line in lines if line.startswith("| pendulum | 4 |"))
+    assert "| 2 / 1 / 1 |" in row
+    assert (
+        "- pendulum: joint better on 2 of 4 seeds, tie on 1, worse on 1; "
+        "mean paired +0.10 ± 0.41." in lines
+    )
+    per_seed = lines[lines.index("Per seed:") :]
+    verdicts = [line.split(" | ")[5] for line in per_seed if line.startswith("| pendulum | ")]
+    assert verdicts == ["joint better", "tie", "joint worse", "joint better"]
+
+
+def test_oracle_is_the_mean_over_its_seeds(report, tmp_path):
+    runs, results = tmp_path / "runs", tmp_path / "res"
+    _write(runs / "joint" / "pendulum" / "seed0", _run(-20.0, -10.0, 10.0, random=-85.0))
+    for seed, value in enumerate([-6.0, -5.0, -4.0]):
+        (runs / "bounds" / "pendulum" / f"seed{seed}").mkdir(parents=True)
+        bounds = {"oracle": {"mean": value}, "random": {"mean": -85.0}}
+        (runs / "bounds" / "pendulum" / f"seed{seed}" / "bounds.json").write_text(
+            json.dumps(bounds)
+        )
+    report.collect(runs, results)
+    assert sorted(p.name for p in (results / "pendulum").glob("bounds_*")) == [
+        "bounds_seed0.json",
+        "bounds_seed1.json",
+        "bounds_seed2.json",
+    ]
+    mean, se, n = report.oracle(results, "", "pendulum")
+    assert (mean, n) == (-5.0, 3) and se == pytest.approx(1 / 3**0.5)
+    row = next(
+        line for line in report.joint_table(results, "", "### t") if "| pendulum | 1 |" in line
+    )
+    # gap closed with the mean oracle: (-20 + 85) / 80 = 0.81 and (-10 + 85) / 80 = 0.94
+    assert "| −5.00 ± 0.58 (3 seeds) | 0.81 / 0.94 |" in row
+    # a study without its own oracle uses results/<task>'s; one with its own uses it
+    assert report.oracle(results, "shift_x", "pendulum")[2] == 3
+    (results / "paper" / "pendulum").mkdir(parents=True)
+    (results / "paper" / "pendulum" / "bounds_seed0.json").write_text('{"oracle": {"mean": -7.0}}')
+    assert report.oracle(results, "paper", "pendulum")[::2] == (-7.0, 1)
+
+
+def test_model_error_and_mm_step_per_seed_or_a_dash(report, tmp_path):
+    old = _run(-10.0, -9.0, 1.0)  # an older result: no return_error, no MM step
+    new = _run(-10.0, -9.0, 1.0)
+    new["iterations"]["1"]["return_error"] = {"return_mae": 3.25, "return_bias": -2.5}
+    new["iterations"]["2"]["return_error"] = {"return_mae": 1.5, "return_bias": 0.75}
+    new["iterations"]["2"]["mm"] = {"accepted": False}
+    half = _run(-10.0, -9.0, 1.0)
+    half["iterations"]["2"]["return_error"] = {"return_mae": 1.0, "return_bias": 0.5}
+    half["iterations"]["2"]["mm"] = {"accepted": True}
+    for seed, result in enumerate([old, new, half]):
+        path = tmp_path / "cartpole" / f"joint_seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result))
+    rows = [
+        line.split(" | ")
+        for line in report.joint_table(tmp_path, "", "### t")
+        if line.startswith("| cartpole | ")
+    ][1:]
+    # columns 6, 7, 8: MAE it1 / it2, bias it1 / it2, MM kept new policy
+    assert [row[6:9] for row in rows] == [
+        ["—", "—", "—"],
+        ["3.25 / 1.50", "−2.50 / +0.75", "no"],
+        ["— / 1.00", "— / +0.50", "yes"],
+    ]
