@@ -1,16 +1,18 @@
 """Bounds for reading results: a uniform-random policy and the oracle, on the runs' tasks.
 
 The oracle is SAC trained in the real task family with the true task parameters appended
-to its state (``bounds.oracle_transitions`` transitions). Both are evaluated with the same
-evaluator and evaluation seed as ``joint_opt.py``/``two_stage.py``, so their per-task
-returns pair with the methods'.
+to its state (``bounds.oracle_transitions`` transitions; with ``bounds.oracle_best_iterate``
+its best checked iterate). Both are evaluated with the same evaluator and evaluation seed as
+``joint_opt.py``/``two_stage.py``, so their per-task returns pair with the methods'. The
+oracle's training checkpoints every ``checkpoint_every`` transitions to
+``oracle_progress.pt``; the same command resumes there after a kill.
 
     python recipes/bounds.py task=pendulum seed=0
+    python recipes/bounds.py task=pendulum seed=1 bounds.oracle_transitions=300000
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -21,6 +23,8 @@ from omegaconf import DictConfig
 from iwvi.config import eval_kwargs, task_family
 from iwvi.config.hydra import to_run_config
 from iwvi.evaluation.bounds import evaluate_bounds
+from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
+from iwvi.trainers.phases.policy import oracle_settings
 from task_choice import check_task_choice
 
 
@@ -36,16 +40,23 @@ def main(cfg: DictConfig) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     family = task_family(config)
-    sac = dataclasses.replace(config.sac, total_transitions=config.bounds.oracle_transitions)
+    sac, objective = oracle_settings(config, family)
+    progress_path = run_dir / "oracle_progress.pt"
+    resume = load_checkpoint(progress_path) if progress_path.exists() else None
     bounds = evaluate_bounds(
         family,
         eval_kwargs(config),
         random=config.bounds.random,
-        oracle_sac=sac if config.bounds.oracle else None,
+        oracle_sac=sac,
         progress=config.progress,
         device=config.device,
+        objective=objective,
+        resume=resume,
+        checkpoint=lambda state: save_checkpoint(state, progress_path),
+        checkpoint_every=config.checkpoint_every,
     )
     out.write_text(json.dumps(bounds, indent=2))
+    progress_path.unlink(missing_ok=True)
     print(json.dumps({name: round(b["mean"], 2) for name, b in bounds.items()}))
 
 

@@ -1,3 +1,4 @@
+import pytest
 import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import RandomPolicy, check_env_specs
@@ -109,3 +110,33 @@ def test_the_oracle_keeps_its_best_checked_iterate_by_its_own_objective():
     torch.manual_seed(0)
     plain = evaluate_bounds(family, kwargs, random=False, oracle_sac=sac)
     assert "checks" not in plain["oracle"] and len(plain["oracle"]["per_task"]) == 3
+
+
+def test_an_interrupted_oracle_resumes_from_its_last_checkpoint():
+    from iwvi.evaluation.bounds import oracle_objective, train_oracle
+    from iwvi.planning import SACConfig
+    from iwvi.tasks import ViscousPendulum
+
+    family = ViscousPendulum()
+    sac = SACConfig(
+        hidden=(16, 16),
+        batch_size=16,
+        warmup_transitions=16,
+        total_transitions=96,
+        num_envs=4,
+        check_every=32,
+    )
+    saved = []
+
+    def save_then_stop(progress):
+        saved.append(progress)
+        raise KeyboardInterrupt  # stands for a kill right after the write
+
+    objective = oracle_objective(family, episodes=4, gamma=0.99, seed=5)
+    with pytest.raises(KeyboardInterrupt):
+        train_oracle(
+            family, sac, False, objective=objective, checkpoint=save_then_stop, checkpoint_every=48
+        )
+    resumed = train_oracle(family, sac, False, objective=objective, resume=saved[0])
+    assert saved[0]["planner"]["transitions"] == 48
+    assert resumed.transitions == 96 and [c.transitions for c in resumed.checks] == [32, 64, 96]

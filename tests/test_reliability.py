@@ -786,6 +786,35 @@ def test_bounds_recipe_refuses_to_overwrite_earlier_bounds(tmp_path):
     assert saved.read_text() == '{"oracle": {"mean": -9.0}}'
 
 
+@pytest.mark.slow
+def test_bounds_recipe_oracle_keeps_its_best_check_and_leaves_no_progress_file(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    tiny = [
+        "sac.hidden=[16,16]",
+        "sac.batch_size=16",
+        "sac.warmup_transitions=16",
+        "sac.check_every=32",
+        "bounds.oracle_transitions=96",
+        "eval.num_tasks=4",
+        "objective.episodes=4",
+        "checkpoint_every=40",
+    ]
+    recipe = REPO / "recipes" / "bounds.py"
+    out = subprocess.run(
+        [sys.executable, str(recipe), f"run_dir={tmp_path}", "progress=false", *tiny],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    bounds = json.loads((tmp_path / "bounds.json").read_text())
+    checks = bounds["oracle"]["checks"]
+    assert (
+        bounds["oracle"]["kept_transitions"] == max(checks, key=lambda c: c["mean"])["transitions"]
+    )
+    assert not (tmp_path / "oracle_progress.pt").exists()
+
+
 def test_a_run_made_before_a_config_field_existed_is_resumed_not_refused(tmp_path):
     from omegaconf import OmegaConf
 

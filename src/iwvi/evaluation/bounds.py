@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import torch
@@ -27,9 +28,16 @@ def train_oracle(
     gamma: float = 0.99,
     seed: int = 0,
     objective: ObjectiveEstimator | None = None,
+    resume: Mapping[str, Any] | None = None,
+    checkpoint: Callable[[dict[str, Any]], None] | None = None,
+    checkpoint_every: int = 0,
 ) -> SACPlanner:
     """SAC in the real task family with the true parameters appended to the state; with
-    ``objective`` (and ``sac.check_every``), its best checked iterate by that estimate."""
+    ``objective`` (and ``sac.check_every``), its best checked iterate by that estimate.
+
+    ``checkpoint(progress)`` is called every ``checkpoint_every`` transitions; passing that
+    progress back as ``resume`` continues the training there
+    (:meth:`~iwvi.planning.SACPlanner.load_phase_state`)."""
     env = TaskFamilyEnv(family, batch_size=[sac.num_envs or 1], device=device)
     planner = SACPlanner(
         env,
@@ -41,7 +49,9 @@ def train_oracle(
         gamma=gamma,
         seed=seed,
     )
-    planner.train(progress=progress)
+    if resume is not None:
+        planner.load_phase_state(resume)
+    planner.train(progress=progress, checkpoint=checkpoint, checkpoint_every=checkpoint_every)
     return planner
 
 
@@ -68,6 +78,7 @@ def evaluate_bounds(
     progress: bool = True,
     device="cpu",
     objective: ObjectiveEstimator | None = None,
+    **oracle_training: Any,
 ) -> dict[str, dict]:
     """Evaluates a uniform-random policy and (with ``oracle_sac``) a trained oracle.
 
@@ -75,6 +86,8 @@ def evaluate_bounds(
     methods: the same ``num_tasks`` and ``seed``). With ``objective``
     (:func:`oracle_objective`) the oracle keeps its best checked iterate and the result
     records its checks (``oracle["checks"]``, ``oracle["kept_transitions"]``).
+    ``oracle_training`` (``resume``, ``checkpoint``, ``checkpoint_every``) goes to
+    :func:`train_oracle`.
 
     Example:
         >>> from iwvi.tasks import ViscousPendulum
@@ -91,7 +104,14 @@ def evaluate_bounds(
     if oracle_sac is not None:
         seed, gamma = int(torch.randint(2**31 - 1, ())), eval_kwargs.get("gamma", 0.99)
         oracle = train_oracle(
-            family, oracle_sac, progress, device=device, gamma=gamma, seed=seed, objective=objective
+            family,
+            oracle_sac,
+            progress,
+            device=device,
+            gamma=gamma,
+            seed=seed,
+            objective=objective,
+            **oracle_training,
         )
         bounds["oracle"] = evaluate_in_real_bamdp(family, oracle.policy, **eval_kwargs).summary()
         if oracle.kept_check is not None:

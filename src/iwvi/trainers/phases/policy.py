@@ -9,19 +9,20 @@ from typing import Any, ClassVar
 
 import torch
 
-from iwvi.config import eval_kwargs
+from iwvi.config import RunConfig, SACConfig, eval_kwargs
 from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
 from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
 from iwvi.objectives.penalty import PenaltyLoss
-from iwvi.planning import paired_difference
+from iwvi.planning import ObjectiveEstimator, paired_difference
+from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
 from iwvi.trainers.phases.base import Phase, record_fit, update_kappa
 from iwvi.trainers.prior_fit import fit_belief_prior
 from iwvi.trainers.state import RunState
 
-__all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan"]
+__all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"]
 
 
 @dataclass(frozen=True)
@@ -224,15 +225,7 @@ class Bounds(Phase):
 
     def run(self, state: RunState, context: RunContext) -> RunState:
         config = context.config
-        oracle, objective = None, None
-        if config.bounds.oracle:
-            oracle = dataclasses.replace(
-                config.sac, total_transitions=config.bounds.oracle_transitions
-            )
-            if config.bounds.oracle_best_iterate and config.sac.check_every:
-                seed = config.objective.seed + config.seed + 1  # apart from the evaluation's
-                episodes, device = config.objective.episodes, context.device
-                objective = oracle_objective(context.family, episodes, config.gamma, seed, device)
+        oracle, objective = oracle_settings(config, context.family)
         state.results["bounds"] = evaluate_bounds(
             context.family,
             eval_kwargs(config, context.device),
@@ -243,6 +236,31 @@ class Bounds(Phase):
             objective=objective,
         )
         return state
+
+
+def oracle_settings(
+    config: RunConfig, family: TaskFamily
+) -> tuple[SACConfig | None, ObjectiveEstimator | None]:
+    """The oracle's SAC config (``None`` without ``bounds.oracle``) and the objective it
+    selects its iterate by (``None`` unless ``bounds.oracle_best_iterate`` and
+    ``sac.check_every``): real episodes drawn apart from the evaluation tasks.
+
+    Example:
+        >>> from iwvi.config import BoundsConfig, RunConfig
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> sac, objective = oracle_settings(RunConfig(bounds=BoundsConfig(oracle=True,
+        ...     oracle_transitions=300_000)), ViscousPendulum())
+        >>> sac.total_transitions, objective.num_episodes
+        (300000, 200)
+    """
+    if not config.bounds.oracle:
+        return None, None
+    sac = dataclasses.replace(config.sac, total_transitions=config.bounds.oracle_transitions)
+    if not (config.bounds.oracle_best_iterate and config.sac.check_every):
+        return sac, None
+    seed = config.objective.seed + config.seed + 1  # apart from the evaluation's streams
+    episodes = config.objective.episodes
+    return sac, oracle_objective(family, episodes, config.gamma, seed, config.device)
 
 
 def mm_step(state: RunState, context: RunContext, planner) -> dict[str, Any]:
