@@ -47,16 +47,36 @@ bench: $(STAMP)
 # only does what is missing. Runs recorded in results/ whose run dirs are gone can be left
 # out: make table1 TABLE1_TASKS=pendulum TABLE1_SEEDS=0,1,3. Other launchers:
 # docs/performance.md, "Sweeps".
+# PRESET=paper makes it at the paper's settings (run dirs runs/joint/paper/<task>/seed<k>).
 TABLE1_TASKS ?= pendulum,cartpole
 TABLE1_SEEDS ?= 0,1,2,3,4
-.PHONY: table1
+PRESET ?= default
+SWEEP_SUBDIR = 'hydra.sweep.subdir=$${name}/$${preset}/$${task}/seed$${seed}'
+.PHONY: table1 shift-study oracle
 table1: $(STAMP)
-	$(BIN)/python recipes/joint_opt.py -m task=$(TABLE1_TASKS) seed=$(TABLE1_SEEDS) hydra/launcher=joblib hydra.launcher.n_jobs=2
+	$(BIN)/python recipes/joint_opt.py -m preset=$(PRESET) task=$(TABLE1_TASKS) seed=$(TABLE1_SEEDS) $(SWEEP_SUBDIR) hydra/launcher=joblib hydra.launcher.n_jobs=2
+
+# Where importance weighting matters: Table 1 on offline data whose behaviour policy acts in
+# a fraction SHIFT_SCALE of the action range (run dirs runs/joint/shift_a<scale>/<task>/...).
+SHIFT_TASKS ?= pendulum
+SHIFT_SEEDS ?= 0,1,2
+SHIFT_SCALE ?= 0.3
+SHIFT_DIR = shift_a$${data.action_scale}/$${task}/seed$${seed}
+shift-study: $(STAMP)
+	$(BIN)/python recipes/joint_opt.py -m task=$(SHIFT_TASKS) seed=$(SHIFT_SEEDS) data.action_scale=$(SHIFT_SCALE) 'run_dir=runs/$${name}/$(SHIFT_DIR)' 'hydra.sweep.subdir=$${name}/$(SHIFT_DIR)' hydra/launcher=joblib hydra.launcher.n_jobs=2
+
+# The oracle (SAC with the true parameters), trained ORACLE_TRANSITIONS transitions, its best
+# checked iterate kept, on several seeds: runs/bounds/<task>/seed<k>/bounds.json.
+ORACLE_TASKS ?= pendulum,cartpole
+ORACLE_SEEDS ?= 0,1
+ORACLE_TRANSITIONS ?= 300000
+oracle: $(STAMP)
+	$(BIN)/python recipes/bounds.py -m task=$(ORACLE_TASKS) seed=$(ORACLE_SEEDS) bounds.oracle_transitions=$(ORACLE_TRANSITIONS) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
 # Policy evaluation (Sect. V-A) over 5 seeds, then the reproduction report (docs/results.md).
 .PHONY: policy-eval report
 policy-eval: $(STAMP)
-	$(BIN)/python recipes/policy_evaluation.py -m seed=0,1,2,3,4 hydra/launcher=joblib hydra.launcher.n_jobs=2
+	$(BIN)/python recipes/policy_evaluation.py -m preset=$(PRESET) seed=0,1,2,3,4 $(SWEEP_SUBDIR) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
 report: $(STAMP)
 	$(BIN)/python recipes/report.py $(ARGS)
