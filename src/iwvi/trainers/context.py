@@ -119,9 +119,9 @@ class RunContext:
         planner: ``planner(state, init_state, seed, log_prefix="sac") -> SACPlanner``;
             default :meth:`default_planner`.
         checkpoint: ``checkpoint()`` writes the run's checkpoint now, for a phase that saves
-            its progress while it runs (``state.phase_progress``); the
-            :class:`~iwvi.trainers.Trainer` running the phases sets it (``None``: no
-            checkpoints inside phases).
+            its progress while it runs (``state.phase_progress``; planning does with a
+            :class:`~iwvi.planning.SACPlanner`); the :class:`~iwvi.trainers.Trainer` running
+            the phases sets it (``None``: no checkpoints inside phases).
     """
 
     config: RunConfig

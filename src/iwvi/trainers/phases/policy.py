@@ -14,7 +14,7 @@ from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
 from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
 from iwvi.objectives.penalty import PenaltyLoss
-from iwvi.planning import ObjectiveEstimator, paired_difference
+from iwvi.planning import ObjectiveEstimator, SACPlanner, paired_difference
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
@@ -110,7 +110,7 @@ class Plan(Phase):
         planner = context.planner(state, init, seed, f"it{self.iteration}/sac")
         saved = state.phase_progress
         before = {"diverged": 0, "non_finite": 0}  # diverged steps before a resume
-        if saved is not None and saved["phase"] == self.name:
+        if saved is not None and saved["phase"] == self.name and isinstance(planner, SACPlanner):
             planner.load_phase_state(saved["planner"])
             before = saved["divergence"]
             resumed = state.phase_record(self.name).setdefault("resumed_at", [])
@@ -128,10 +128,13 @@ class Plan(Phase):
             }
             context.checkpoint()
 
-        every = config.checkpoint_every if context.checkpoint is not None else 0
-        stats = planner.train(
-            progress=config.progress, checkpoint=save_progress, checkpoint_every=every
-        )
+        if isinstance(planner, SACPlanner) and context.checkpoint is not None:
+            every = config.checkpoint_every  # a planner of your own: checkpoints between phases
+            stats = planner.train(
+                progress=config.progress, checkpoint=save_progress, checkpoint_every=every
+            )
+        else:
+            stats = planner.train(progress=config.progress)
         state.phase_record(self.name)["bf16"] = planner.bf16
         record_divergence(self.name, divergence(), stats, state.results)
         planned = planner.warm_start_state()
