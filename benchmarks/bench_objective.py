@@ -9,7 +9,7 @@ planning time per transition give the share of the checks in a default phase
 (``SACConfig().total_transitions`` with ``SACConfig().check_every``), printed beside the
 directly measured share of the short phase (which checks far more often).
 
-    python -m benchmarks.bench_objective [--transitions 768 --episodes 128]
+    python -m benchmarks.bench_objective [--transitions 768 --episodes 200]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import time
 import torch
 
 from benchmarks.common import peak_rss_mb, setup
-from iwvi.config import BeliefConfig
+from iwvi.config import BeliefConfig, ObjectiveConfig
 from iwvi.envs import SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
 from iwvi.planning import ObjectiveEstimator, SACConfig, SACPlanner, stratified_tasks
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     """Runs the benchmark, prints the rows and returns the measured figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--transitions", type=int, default=768)
-    parser.add_argument("--episodes", type=int, default=128)
+    parser.add_argument("--episodes", type=int, default=ObjectiveConfig().episodes)
     args = parser.parse_args(argv)
     setup()
     torch.manual_seed(0)
