@@ -9,6 +9,7 @@ from iwvi.evaluation import discounted_returns, evaluate_in_real_bamdp, make_eva
 from iwvi.evaluation.controllers import PendulumSwingUp, pendulum_swing_up_policy
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
+from iwvi.planning import SACConfig
 from iwvi.tasks import ViscousPendulum
 
 
@@ -86,18 +87,10 @@ def test_an_oracle_with_the_true_parameters_beats_random():
 
 def test_the_oracle_keeps_its_best_checked_iterate_by_its_own_objective():
     from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
-    from iwvi.planning import SACConfig
     from iwvi.tasks import ViscousPendulum
 
     family = ViscousPendulum()
-    sac = SACConfig(
-        hidden=(16, 16),
-        batch_size=16,
-        warmup_transitions=16,
-        total_transitions=96,
-        num_envs=4,
-        check_every=32,
-    )
+    sac = TINY_ORACLE_SAC
     objective = oracle_objective(family, episodes=4, gamma=0.99, seed=5)
     kwargs = {"num_tasks": 3, "seed": 0}
     torch.manual_seed(0)
@@ -114,18 +107,10 @@ def test_the_oracle_keeps_its_best_checked_iterate_by_its_own_objective():
 
 def test_an_interrupted_oracle_resumes_from_its_last_checkpoint():
     from iwvi.evaluation.bounds import oracle_objective, train_oracle
-    from iwvi.planning import SACConfig
     from iwvi.tasks import ViscousPendulum
 
     family = ViscousPendulum()
-    sac = SACConfig(
-        hidden=(16, 16),
-        batch_size=16,
-        warmup_transitions=16,
-        total_transitions=96,
-        num_envs=4,
-        check_every=32,
-    )
+    sac = TINY_ORACLE_SAC
     saved = []
 
     def save_then_stop(progress):
@@ -140,3 +125,13 @@ def test_an_interrupted_oracle_resumes_from_its_last_checkpoint():
     resumed = train_oracle(family, sac, False, objective=objective, resume=saved[0])
     assert saved[0]["planner"]["transitions"] == 48
     assert resumed.transitions == 96 and [c.transitions for c in resumed.checks] == [32, 64, 96]
+
+
+TINY_ORACLE_SAC = SACConfig(
+    hidden=(16, 16),
+    batch_size=16,
+    warmup_transitions=16,
+    total_transitions=96,
+    num_envs=4,
+    check_every=32,
+)

@@ -66,6 +66,23 @@ def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
     return states, env.family.reward(rollout["observation"], action)
 
 
+def _mean_latent_env(family, model, task_loc, belief, samples, state_bound):
+    """The simulation MDP of each task with ``z = μ_m``, ``samples`` sub-envs per task."""
+    num_tasks, device = task_loc.shape[0], task_loc.device
+    return SimulationBAMDPEnv(
+        family,
+        model,
+        task_loc,
+        torch.zeros_like(task_loc),
+        belief,
+        batch_size=[num_tasks * samples],
+        state_bound=state_bound,
+        sample_z=False,
+        task_assignment=torch.arange(num_tasks, device=device).repeat_interleave(samples),
+        device=device,
+    )
+
+
 @torch.no_grad()
 def real_behaviour(
     family: TaskFamily,
@@ -158,18 +175,7 @@ def predict_behaviour(
 
     real, real_reward = real_behaviour(family, task_params, policy, initial_state, steps, seed)
 
-    sim_env = SimulationBAMDPEnv(
-        family,
-        model,
-        task_loc,
-        torch.zeros_like(task_loc),
-        belief,
-        batch_size=[num_tasks * samples],
-        state_bound=state_bound,
-        sample_z=False,
-        task_assignment=torch.arange(num_tasks, device=device).repeat_interleave(samples),
-        device=device,
-    )
+    sim_env = _mean_latent_env(family, model, task_loc, belief, samples, state_bound)
     sim_env.set_seed(seed)
     sim, sim_reward = _rollout_from(sim_env, policy, initial_state, steps)
     return BehaviourPrediction(
@@ -220,18 +226,7 @@ def planned_return_error(
         torch.manual_seed(seed)  # env construction may reseed the global stream: forked
         real_env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=task_params)
         real_env = TransformedEnv(real_env, BeliefTransform(belief))
-        sim_env = SimulationBAMDPEnv(
-            family,
-            model,
-            task_loc,
-            torch.zeros_like(task_loc),
-            belief,
-            batch_size=[num_tasks],
-            state_bound=state_bound,
-            sample_z=False,
-            task_assignment=torch.arange(num_tasks, device=device),
-            device=device,
-        )
+        sim_env = _mean_latent_env(family, model, task_loc, belief, 1, state_bound)
         real_env.set_seed(seed)
         sim_env.set_seed(seed)
         start = real_env.reset()["observation"]
