@@ -45,6 +45,22 @@ CASES = {
         "data.action_scale=0.5 shapes collected data, but data.path=",
     ),
     "action_scale out of range": (["data.action_scale=2.0"], "action_scale"),
+    "initial box vs data.path": (
+        ["data.initial_low=[3,-1]", "data.initial_high=[3.3,1]"],
+        "data.initial_low=[3.0, -1.0] shapes collected data, but data.path=",
+    ),
+    "initial box without its upper corner": (
+        ["data.initial_low=[3,-1]"],
+        "initial_high=None; expected given together with initial_low",
+    ),
+    "initial box of the wrong size": (
+        ["data.initial_low=[3,-1,0]", "data.initial_high=[3.3,1,1]"],
+        "initial_low=[3.0, -1.0, 0.0]; expected 2 bounds, one per state dimension",
+    ),
+    "initial box upside down": (
+        ["data.initial_low=[3,-1]", "data.initial_high=[2,1]"],
+        "each >= its lower bound",
+    ),
 }
 
 

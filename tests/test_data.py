@@ -1,3 +1,5 @@
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -170,3 +172,39 @@ def test_action_scale_out_of_range_is_a_named_error(scale):
         DataConfig(action_scale=scale)
     with pytest.raises(ValueError, match="action_scale"):
         collect_offline_dataset(ViscousPendulum(), 4, 10, action_scale=scale)
+
+
+def test_initial_law_moves_where_the_offline_episodes_start():
+    from iwvi.tasks import UniformBox
+
+    family = ViscousPendulum()
+    down = UniformBox([0.9 * math.pi, -0.5], [1.1 * math.pi, 0.5])  # hanging, nearly still
+    data = collect_offline_dataset(family, num_tasks=20, num_transitions=200, seed=3)
+    shifted = collect_offline_dataset(family, 20, 200, seed=3, initial_law=down, action_scale=0.5)
+    assert bool(down.contains(shifted["observation"][:, 0]).all())
+    assert not bool(down.contains(data["observation"][:, 0]).all())
+    # from rest at the bottom, half-strength random torques never bring it near upright
+    upright = lambda d: (d["observation"][..., 0].remainder(2 * math.pi) - math.pi).abs()  # noqa: E731
+    assert bool((upright(data) > 0.75 * math.pi).any())
+    assert not bool((upright(shifted) > 0.75 * math.pi).any())
+
+
+def test_an_initial_law_of_the_wrong_size_is_a_named_error():
+    from iwvi.tasks import UniformBox
+
+    with pytest.raises(ValueError, match=r"initial_law has 3 dimension\(s\); expected .*=2"):
+        collect_offline_dataset(ViscousPendulum(), 4, 10, initial_law=UniformBox([0] * 3, [1] * 3))
+
+
+def test_a_run_collects_from_its_initial_box_and_records_it(tmp_path):
+    from iwvi.config import DataConfig, RunConfig
+    from iwvi.trainers.run_dir import make_offline_data
+
+    box = DataConfig(num_tasks=6, num_transitions=5, num_validation=2)
+    box.initial_low, box.initial_high = [3.0, -0.5], [3.3, 0.5]
+    config = RunConfig(task="pendulum", data=box)
+    family, data = make_offline_data(config, tmp_path)
+    first = data["observation"][:, 0]
+    assert bool(((first >= torch.tensor([3.0, -0.5])) & (first <= torch.tensor([3.3, 0.5]))).all())
+    _, info = load_dataset(tmp_path / "offline_data", family)
+    assert info["initial_box"] == [[3.0, -0.5], [3.3, 0.5]]

@@ -47,6 +47,12 @@ def check_run_config(cfg: DictConfig, config: RunConfig) -> None:
                 f"data.action_scale={config.data.action_scale} shapes collected data, but "
                 f"data.path={config.data.path!r} loads a saved dataset; leave data.action_scale=1"
             )
+        if config.data.initial_low is not None:
+            raise ValueError(
+                f"data.initial_low={config.data.initial_low} shapes collected data, but "
+                f"data.path={config.data.path!r} loads a saved dataset; leave data.initial_low "
+                "and data.initial_high unset"
+            )
 
 
 def check_known_keys(cfg: DictConfig) -> None:

@@ -118,9 +118,17 @@ class RunConfig:
                     f"{self.task!r} is the registered {family_class(self.task).__name__}",
                 )
         try:  # the variant is checked by the registry; building a family costs nothing
-            task_family(self)
+            family = task_family(self)
         except ValueError as err:
             raise ValueError(f"{type(self).__name__}: {err}") from None
+        if self.data.initial_low is not None:
+            check_field(
+                self.data,
+                "initial_low",
+                len(self.data.initial_low) == family.state_dim,
+                f"{family.state_dim} bounds, one per state dimension "
+                f"({', '.join(family.state_names)}) of task={self.task!r}",
+            )
 
 
 def task_family(config: RunConfig):

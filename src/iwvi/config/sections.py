@@ -40,10 +40,30 @@ class DataConfig:
     action_scale: float = 1.0
     """the uniform random behaviour policy acts in this fraction of the action range (around
     its centre): below 1, the data rarely visit the states that need large actions"""
+    initial_low: list[float] | None = None
+    """with ``initial_high``: the offline episodes start uniformly in the box
+    ``[initial_low, initial_high]`` (one bound per state dimension) instead of from the
+    family's initial law, which the simulated and the real BAMDP keep; None: the family's law"""
+    initial_high: list[float] | None = None
+    """upper corner of that box (given together with ``initial_low``)"""
 
     def __post_init__(self) -> None:
         check_field(self, "num_tasks", self.num_tasks >= 2, ">= 2")
         check_field(self, "action_scale", 0 < self.action_scale <= 1, "in (0, 1]")
+        low, high = self.initial_low, self.initial_high
+        check_field(
+            self,
+            "initial_high",
+            (low is None) == (high is None),
+            f"given together with initial_low (initial_low={low})",
+        )
+        if low is not None:
+            check_field(
+                self,
+                "initial_high",
+                len(high) == len(low) and all(h >= lo for lo, h in zip(low, high, strict=False)),
+                f"as many bounds as initial_low={list(low)}, each >= its lower bound",
+            )
         check_field(self, "num_transitions", self.num_transitions >= 1, ">= 1")
         check_field(
             self,

@@ -15,6 +15,7 @@ from iwvi.data.storage import read_tensordict_dir, write_dir_atomic
 from iwvi.data.validate import DatasetError, OfflineKeys, key_name, validate_dataset
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
+from iwvi.tasks.laws import ParamLaw
 
 __all__ = [
     "collect_offline_dataset",
@@ -35,13 +36,16 @@ def collect_offline_dataset(
     seed: int = 0,
     device: torch.device | str = "cpu",
     action_scale: float = 1.0,
+    initial_law: ParamLaw | None = None,
 ) -> TensorDict:
     """Collects ``num_tasks`` tasks × ``num_transitions`` transitions in one batched rollout.
 
     Each task draws its parameters once; all tasks step together in one
     :class:`~iwvi.tasks.TaskFamilyEnv`. The behaviour policy is uniform random by default
     (over the fraction ``action_scale`` of the action range, around its centre) and may be
-    any TorchRL policy reading ``"observation"`` and writing ``"action"``.
+    any TorchRL policy reading ``"observation"`` and writing ``"action"``. Episodes start
+    from the family's initial law, or from ``initial_law`` (a law of ``state_dim`` states)
+    when given: data that start elsewhere than the tasks they will be evaluated on.
 
     Returns a TensorDict of batch ``[M, N]`` in the layout checked by
     :func:`~iwvi.data.validate_dataset`, with ``task_index`` and the true ``task_params``.
@@ -54,6 +58,11 @@ def collect_offline_dataset(
         >>> weak = collect_offline_dataset(ViscousPendulum(), 4, 10, action_scale=0.25)
         >>> bool(weak["action"].abs().max() <= 0.25 * ViscousPendulum().action_high.max())
         True
+        >>> from iwvi.tasks.laws import UniformBox
+        >>> down = UniformBox([2.8, -0.5], [3.5, 0.5])  # hanging down (θ ≈ π), slow
+        >>> start = collect_offline_dataset(ViscousPendulum(), 4, 1, initial_law=down)
+        >>> bool(down.contains(start["observation"][:, 0]).all())
+        True
     """
     if num_tasks < 2:
         raise ValueError(f"num_tasks={num_tasks}; expected at least 2")
@@ -65,7 +74,9 @@ def collect_offline_dataset(
         raise ValueError("action_scale scales the default random policy; got a policy too")
     generator = torch.Generator(device=device).manual_seed(seed)
     params = family.sample_params((num_tasks,), generator)
-    env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=params)
+    env = TaskFamilyEnv(
+        family, batch_size=[num_tasks], device=device, params=params, initial_law=initial_law
+    )
     env.set_seed(seed + 1)
     if policy is None:
         policy = RandomPolicy(scaled_box(env.action_spec, action_scale))

@@ -10,6 +10,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from iwvi.tasks.base import TaskFamily
+from iwvi.tasks.laws import ParamLaw
 
 __all__ = ["TaskFamilyEnv"]
 
@@ -32,6 +33,9 @@ class TaskFamilyEnv(EnvBase):
         device: where tensors live.
         params: optional fixed task parameters ``[*batch_size, param_dim]`` used instead of
             drawing new ones at each reset (for paired evaluations on given tasks).
+        initial_law: optional law of initial states (``dim == state_dim``, e.g. a
+            :class:`~iwvi.tasks.laws.UniformBox`) used instead of the family's own, for
+            offline data that start elsewhere than the tasks they are evaluated on.
 
     Example:
         >>> from iwvi.tasks import ViscousPendulum
@@ -47,9 +51,16 @@ class TaskFamilyEnv(EnvBase):
         batch_size: Sequence[int] = (),
         device: torch.device | str | None = "cpu",
         params: torch.Tensor | None = None,
+        initial_law: ParamLaw | None = None,
     ) -> None:
         super().__init__(device=device, batch_size=torch.Size(batch_size))
         self.family = family
+        if initial_law is not None and initial_law.dim != family.state_dim:
+            raise ValueError(
+                f"initial_law has {initial_law.dim} dimension(s); expected the family's "
+                f"state_dim={family.state_dim} ({', '.join(family.state_names)})"
+            )
+        self.initial_law = initial_law
         if params is not None:
             expected = (*self.batch_size, family.param_dim)
             if tuple(params.shape) != expected:
@@ -92,7 +103,10 @@ class TaskFamilyEnv(EnvBase):
             params = self.fixed_params.clone()
         else:
             params = fam.sample_params(bs, self.rng)
-        state = fam.sample_initial_state(bs, self.rng)
+        if self.initial_law is not None:
+            state = self.initial_law.sample(bs, self.rng)
+        else:
+            state = fam.sample_initial_state(bs, self.rng)
         zeros = torch.zeros((*bs, 1), dtype=torch.bool, device=self.device)
         return TensorDict(
             observation=state,

@@ -19,7 +19,7 @@ from tensordict import TensorDict
 
 from iwvi.config import RunConfig, task_family
 from iwvi.data import collect_offline_dataset, load_dataset, save_dataset
-from iwvi.tasks import TaskFamily
+from iwvi.tasks import TaskFamily, UniformBox
 from iwvi.trainers.checkpoint import ensure_writable_dir
 
 __all__ = [
@@ -138,14 +138,22 @@ def make_offline_data(config: RunConfig, run_dir: Path) -> tuple[TaskFamily, Ten
     if path.exists():
         data, _ = load_dataset(path, family)
         return family, data
+    shape = config.data
+    initial_law = None
+    if shape.initial_low is not None:
+        initial_law = UniformBox(shape.initial_low, shape.initial_high, names=family.state_names)
     data = collect_offline_dataset(
         family,
-        num_tasks=config.data.num_tasks,
-        num_transitions=config.data.num_transitions,
+        num_tasks=shape.num_tasks,
+        num_transitions=shape.num_transitions,
         seed=config.seed,
         device=config.device,
-        action_scale=config.data.action_scale,
+        action_scale=shape.action_scale,
+        initial_law=initial_law,
     )
     info = {"task": config.task, "variant": config.variant, "seed": config.seed}
-    save_dataset(data, path, info={**info, "action_scale": config.data.action_scale})
+    info["action_scale"] = shape.action_scale
+    if initial_law is not None:
+        info["initial_box"] = [list(shape.initial_low), list(shape.initial_high)]
+    save_dataset(data, path, info=info)
     return family, data
