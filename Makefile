@@ -56,14 +56,14 @@ SWEEP_SUBDIR = 'hydra.sweep.subdir=$${name}/$${preset}/$${task}/seed$${seed}'
 table1: $(STAMP)
 	$(BIN)/python recipes/joint_opt.py -m preset=$(PRESET) task=$(TABLE1_TASKS) seed=$(TABLE1_SEEDS) $(SWEEP_SUBDIR) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
-# Where importance weighting matters: Table 1 on offline data whose behaviour policy acts in
-# a fraction SHIFT_SCALE of the action range (run dirs runs/joint/shift_a<scale>/<task>/...).
-SHIFT_TASKS ?= pendulum
+# Where importance weighting matters: Table 1 on shifted offline data, one regime of
+# recipes/config/shift/ at a time (its task is the regime's first word; run dirs
+# runs/joint/shift_<regime>/<task>/seed<k>): make shift-study SHIFT_REGIME=pendulum_down_weak
+SHIFT_REGIME ?= cartpole_down
+SHIFT_TASK ?= $(firstword $(subst _, ,$(SHIFT_REGIME)))
 SHIFT_SEEDS ?= 0,1,2
-SHIFT_SCALE ?= 0.3
-SHIFT_DIR = shift_a$${data.action_scale}/$${task}/seed$${seed}
 shift-study: $(STAMP)
-	$(BIN)/python recipes/joint_opt.py -m task=$(SHIFT_TASKS) seed=$(SHIFT_SEEDS) data.action_scale=$(SHIFT_SCALE) 'run_dir=runs/$${name}/$(SHIFT_DIR)' 'hydra.sweep.subdir=$${name}/$(SHIFT_DIR)' hydra/launcher=joblib hydra.launcher.n_jobs=2
+	$(BIN)/python recipes/joint_opt.py -m shift=$(SHIFT_REGIME) task=$(SHIFT_TASK) seed=$(SHIFT_SEEDS) 'hydra.sweep.subdir=$${name}/shift_$(SHIFT_REGIME)/$${task}/seed$${seed}' hydra/launcher=joblib hydra.launcher.n_jobs=2
 
 # The oracle (SAC with the true parameters), trained ORACLE_TRANSITIONS transitions, its best
 # checked iterate kept, on several seeds: runs/bounds/<task>/seed<k>/bounds.json.

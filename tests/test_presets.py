@@ -1,6 +1,7 @@
 """The presets: every line of preset=paper names its row of docs/deviations.md, and the
 recipe prints and validates each preset."""
 
+import dataclasses
 import re
 import subprocess
 import sys
@@ -61,3 +62,33 @@ def test_the_recipe_prints_the_paper_preset():
     job = yaml.safe_load(out.stdout)
     assert job["preset"] == "paper" and job["joint"]["final_ratio_refit"] is True
     assert job["sac"]["warm_start"] == "warm_optimizer" and job["model"]["angle_features"] is False
+
+
+SHIFTS = sorted(p.stem for p in (REPO / "recipes" / "config" / "shift").glob("*.yaml"))
+
+
+def test_each_shift_regime_shapes_only_the_data_of_its_own_task():
+    import math
+
+    from iwvi.config import task_family
+
+    assert SHIFTS  # the covariate-shift study has its regimes
+    with initialize_config_dir(config_dir=str(REPO / "recipes" / "config"), version_base="1.3"):
+        plain = to_run_config(compose("joint_opt"))
+        for regime in SHIFTS:
+            task = regime.split("_")[0]
+            config = to_run_config(
+                compose("joint_opt", overrides=[f"shift={regime}", f"task={task}"])
+            )
+            assert config.run_dir == f"runs/joint/shift_{regime}/{task}/seed0"
+            family = task_family(config)
+            low = dict(zip(family.state_names, config.data.initial_low, strict=True))
+            assert abs(low["angle"] - 0.9 * math.pi) < 1e-5  # every regime starts hanging down
+            unshifted = to_run_config(compose("joint_opt", overrides=[f"task={task}"]))
+            differ = {
+                f.name
+                for f in dataclasses.fields(config)
+                if getattr(config, f.name) != getattr(unshifted, f.name)
+            }
+            assert differ == {"data", "run_dir"}, differ
+        assert plain.data.initial_low is None

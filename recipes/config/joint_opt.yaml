@@ -5,6 +5,7 @@ defaults:
   - run_schema
   - task: pendulum
   - preset: default
+  - shift: null
   - _self_
 
 name: joint

@@ -6,6 +6,7 @@ defaults:
   - policy_evaluation_schema
   - task: pendulum
   - preset: default
+  - shift: null
   - _self_
 
 name: policy_evaluation
