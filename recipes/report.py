@@ -1,14 +1,17 @@
 """Collects finished runs into results/ and the generated tables of docs/results.md.
 
 First it copies every finished run under ``<runs>`` into ``results/`` (without the per-epoch
-learning curves), by *study*: none (``preset=default``), ``paper`` (``preset=paper``: run_dir
-``runs/<name>/paper/<task>/seed<k>``) or a covariate-shift regime ``shift_*``:
+learning curves), by *study*: ``default`` (``preset=default``: run_dir
+``runs/<name>/<task>/seed<k>``), ``paper`` (``preset=paper``: ``runs/<name>/paper/<task>/seed<k>``)
+or a covariate-shift regime ``shift_*`` (``recipes/config/shift/``):
 ``<runs>/joint[/<study>]/<task>/seed<k>/results.json`` (two-stage = iteration 1, joint = the
-last, paired on the same evaluation tasks) to ``results[/<study>]/<task>/joint_seed<k>.json``;
+last, paired on the same evaluation tasks) to ``results/<study>/<task>/joint_seed<k>.json``;
 ``<runs>/bounds[/paper]/<task>/seed<k>/bounds.json`` (the oracle, recipes/bounds.py) to
 ``results[/paper]/<task>/bounds_seed<k>.json`` (a study without its own uses ``results/<task>``'s);
-``<runs>/policy_evaluation[/<study>]/pendulum/seed<k>`` (Sect. V-A; the study may also be
-``default``) to ``results[/<study>]/pendulum/policy_evaluation_seed<k>.json``.
+``<runs>/policy_evaluation[/<study>]/pendulum/seed<k>`` (Sect. V-A) to
+``results/<study>/pendulum/policy_evaluation_seed<k>.json``. The runs recorded directly in
+``results/<task>/`` were made before the monotone MM loop; they are reported last, as
+superseded.
 
 The tables are made from ``results/`` (runs recorded there earlier count even when their run
 directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``
@@ -32,6 +35,14 @@ BEGIN, END = "<!-- generated:begin -->", "<!-- generated:end -->"
 TASKS = ("pendulum", "cartpole")
 SHIFT = "shift_"
 """Covariate-shift regimes: the study directories whose name starts with this."""
+DEFAULT = "default"
+"""The study of ``preset=default`` runs (their run directories name no study)."""
+SUPERSEDED = ""
+"""Runs recorded directly in ``results/<task>/``: made before the monotone MM loop."""
+SUPERSEDED_NOTE = (
+    "Superseded: made at the defaults of b9dc89a (joint runs) and 0d80c14 (policy evaluation),"
+    " before the monotone MM loop, SAC angle features and episode occupancy data"
+)
 PAPER = {"pendulum": (-53.99, -11.26), "cartpole": (-58.49, -17.77)}
 """Table 1 of the paper: (two-stage, joint), mean over 5 seeds."""
 PE = "policy_evaluation"
@@ -148,15 +159,17 @@ def _copy_runs(src: Path, dest: Path, file: str, kind: str, done: Callable[[dict
 
 def collect(runs: Path, out_results: Path) -> None:
     """Copies every finished run under ``runs`` into ``out_results`` (see the module doc)."""
-    kinds = {  # kind: (its file, studies, tasks, whether a result is finished)
+    kinds = {  # kind: (its file, its studies, tasks, whether a result is finished)
         "joint": ("results.json", _regimes(runs / "joint"), TASKS, lambda r: "joint_return" in r),
-        "bounds": ("bounds.json", [], TASKS, lambda r: True),
-        PE: ("results.json", _regimes(runs / PE, ("default",)), ("pendulum",), _predicted),
+        "bounds": ("bounds.json", None, TASKS, lambda r: True),
+        PE: ("results.json", _regimes(runs / PE, (DEFAULT,)), ("pendulum",), _predicted),
     }
     for kind, (file, regimes, tasks, done) in kinds.items():
-        for study in ("", "paper", *regimes):
+        for study in ("", "paper", *(regimes or ())):
+            # a preset=default run (no study in its run dir) is recorded under results/default
+            recorded = DEFAULT if study == "" and regimes is not None else study
             for task in tasks:
-                src, dest = runs / kind / study / task, out_results / study / task
+                src, dest = runs / kind / study / task, out_results / recorded / task
                 _copy_runs(src, dest, file, kind, done)
 
 
@@ -264,11 +277,14 @@ def verdict_line(task: str, rows: list[tuple[int, dict]]) -> str:
     )
 
 
-def joint_table(results: Path, study: str, heading: str, paper: bool = False) -> list[str]:
+def joint_table(
+    results: Path, study: str, heading: str, paper: bool = False, note: str | None = None
+) -> list[str]:
     """One Table-1-like study (``results/<study>/<task>/joint_seed<k>.json``): its summary
-    table, one verdict sentence per task and the per-seed table."""
+    table (the paper's numbers beside it if ``paper``; ``note`` above it), one verdict
+    sentence per task and the per-seed table."""
     found = {task: _recorded(results / study, task, "joint") for task in TASKS}
-    lines = ["", heading, ""]
+    lines = ["", heading, "", *([f"{note}.", ""] if note else [])]
     if not any(found.values()):
         return [*lines, _not_run(Path(study, "<task>", "joint_seed<k>.json"))]
     summary = SUMMARY_COLUMNS + (("paper two-stage / joint",) if paper else ())
@@ -287,8 +303,11 @@ def joint_table(results: Path, study: str, heading: str, paper: bool = False) ->
 def joint_studies(results: Path) -> list[str]:
     """Table 1 at both presets, then one table per covariate-shift regime."""
     lines = ["## Table 1 (generated)", "", *TABLE1_LEGEND]
-    lines += joint_table(results, "", "### Table 1, preset=default", paper=True)
+    lines += joint_table(results, DEFAULT, "### Table 1, preset=default", paper=True)
     lines += joint_table(results, "paper", "### Table 1, preset=paper", paper=True)
+    if any(_recorded(results / SUPERSEDED, t, "joint") for t in TASKS):
+        heading = "### Table 1, preset=default before the monotone MM loop (superseded)"
+        lines += joint_table(results, SUPERSEDED, heading, paper=True, note=SUPERSEDED_NOTE)
     lines += ["", "## Covariate shift (generated)", ""]
     lines.append("Layout as in Table 1; only the offline data differ from preset=default.")
     regimes = [
@@ -314,8 +333,15 @@ def _spearman_cell(result: dict) -> str:
 
 def policy_table(results: Path, study: str) -> list[str]:
     """The policy-evaluation seeds of one study (``results/<study>/pendulum/``)."""
-    title = {"": "preset=default", "paper": "preset=paper"}.get(study, f"regime `{study}`")
+    titles = {
+        DEFAULT: "preset=default",
+        "paper": "preset=paper",
+        SUPERSEDED: "preset=default before the monotone MM loop (superseded)",
+    }
+    title = titles.get(study, f"regime `{study}`")
     lines = ["", f"### Policy evaluation, {title}", ""]
+    if study == SUPERSEDED:
+        lines += [f"{SUPERSEDED_NOTE}.", ""]
     found = _recorded(results / study, "pendulum", PE)
     if not found:
         return [*lines, _not_run(Path(study, "pendulum", f"{PE}_seed<k>.json"))]
@@ -335,15 +361,16 @@ def policy_table(results: Path, study: str) -> list[str]:
 
 
 def policy_evaluation(results: Path) -> list[str]:
-    """Policy evaluation at both presets, then per regime (``default``/``shift_*``) run."""
+    """Policy evaluation at both presets, then per regime run, then the superseded runs."""
     lines = ["", "## Policy evaluation (generated)", ""]
     lines += [
         "Target policy: swing-up with a PD catch designed for zero viscosity, from (π, 0), in",
         "each of the 100 offline tasks. Return error: |predicted − real| discounted return per",
         "task (prediction = mean of 8 model samples with z = μ_m), averaged over the 100 tasks.",
     ]
-    regimes = [s for s in _regimes(results, ("default",)) if _recorded(results / s, "pendulum", PE)]
-    for study in ("", "paper", *regimes):
+    regimes = [s for s in _regimes(results) if _recorded(results / s, "pendulum", PE)]
+    superseded = [SUPERSEDED] if _recorded(results / SUPERSEDED, "pendulum", PE) else []
+    for study in (DEFAULT, "paper", *regimes, *superseded):
         lines += policy_table(results, study)
     return lines
 

@@ -92,3 +92,18 @@ def test_each_shift_regime_shapes_only_the_data_of_its_own_task():
             }
             assert differ == {"data", "run_dir"}, differ
         assert plain.data.initial_low is None
+
+
+def test_each_shift_regime_makes_the_upright_states_rare_but_not_absent():
+    sys.modules.pop("shift_coverage", None)
+    import shift_coverage
+
+    with initialize_config_dir(config_dir=str(REPO / "recipes" / "config"), version_base="1.3"):
+        for regime in SHIFTS:
+            task = regime.split("_")[0]
+            plain = shift_coverage.coverage(to_run_config(compose("joint_opt", [f"task={task}"])))
+            shifted = shift_coverage.coverage(
+                to_run_config(compose("joint_opt", [f"task={task}", f"shift={regime}"]))
+            )
+            assert 0 < shifted[0] < plain[0] / 4, (regime, shifted, plain)
+            assert 0 < shifted[1] < plain[1], (regime, shifted, plain)

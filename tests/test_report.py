@@ -59,9 +59,12 @@ def test_table_is_aggregated_over_seeds_and_text_around_it_is_kept(report, tmp_p
     # gap closed: (-65 + 80) / 75 = 0.20 and (-15 + 80) / 75 = 0.87
     assert "0.20 / 0.87" in row
     assert "| cartpole | 0 |" in text
-    saved = json.loads((tmp_path / "res" / "pendulum" / "joint_seed1.json").read_text())
+    # a preset=default run is recorded under results/default/<task>/
+    saved = json.loads((tmp_path / "res" / "default" / "pendulum" / "joint_seed1.json").read_text())
     assert "curves" not in saved and saved["joint_return"] == -20.0
-    assert not (tmp_path / "res" / "pendulum" / "joint_seed2.json").exists()
+    assert not (tmp_path / "res" / "default" / "pendulum" / "joint_seed2.json").exists()
+    assert not (tmp_path / "res" / "pendulum" / "joint_seed1.json").exists()
+    assert "superseded" not in text  # no runs from before the MM loop here
 
 
 def test_missing_runs_dir_is_named(report, tmp_path):
@@ -77,7 +80,9 @@ def test_runs_recorded_earlier_count_when_their_run_dirs_are_gone(report, tmp_pa
     # (joint_sac20k_seed0.json) is not a Table 1 seed
     (runs / "joint" / "cartpole" / "seed0" / "results.json").unlink()
     _write(runs / "joint" / "cartpole" / "seed1", _run(-50.0, -40.0, 10.0))
-    (results / "cartpole" / "joint_sac20k_seed0.json").write_text(json.dumps(_run(0.0, 0.0, 0.0)))
+    (results / "default" / "cartpole" / "joint_sac20k_seed0.json").write_text(
+        json.dumps(_run(0.0, 0.0, 0.0))
+    )
     doc = tmp_path / "b.md"
     report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
     row = next(line for line in doc.read_text().splitlines() if line.startswith("| cartpole |"))
@@ -165,6 +170,38 @@ def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_pat
     assert "| 0 | 5.00 | 1.00 | 6.00 / 2.00 | — |" in policy
 
 
+def test_runs_from_before_the_mm_loop_are_reported_last_as_superseded(report, tmp_path):
+    runs, results, doc = tmp_path / "runs", tmp_path / "res", tmp_path / "r.md"
+    _write(runs / "joint" / "pendulum" / "seed1", _run(-10.0, -9.0, 1.0))  # a current run
+    for seed, paired in ((0, -2.0), (3, -0.5)):  # recorded before the MM loop
+        path = results / "pendulum" / f"joint_seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(_run(-10.0, -10.0 + paired, paired)))
+    (results / "pendulum" / "policy_evaluation_seed0.json").write_text(
+        json.dumps(_policy_run(7.0, 8.0))
+    )
+    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
+    text = doc.read_text()
+    current = "\n".join(_section(text, "### Table 1, preset=default"))
+    assert "| pendulum | 1 |" in current and "−2.00" not in current
+    heading = "### Table 1, preset=default before the monotone MM loop (superseded)"
+    old = _section(text, heading)
+    assert old[1].startswith("Superseded: made at the defaults of b9dc89a")
+    assert any(line.startswith("| pendulum | 2 |") for line in old)
+    assert text.index("### Table 1, preset=paper") < text.index(heading)
+    policy = _section(text, "## Policy evaluation (generated)")
+    default = policy.index("### Policy evaluation, preset=default")
+    assert policy[default + 2].startswith("Not run yet")
+    assert (
+        "| 0 | 7.00 | 8.00 | 8.00 / 9.00 | — |"
+        in policy[
+            policy.index(
+                "### Policy evaluation, preset=default before the monotone MM loop (superseded)"
+            ) :
+        ]
+    )
+
+
 def test_studies_without_results_say_not_run_yet(report, tmp_path):
     lines = report.joint_studies(tmp_path) + report.policy_evaluation(tmp_path)
     not_run = [line for line in lines if line.startswith("Not run yet")]
@@ -219,10 +256,12 @@ def test_oracle_is_the_mean_over_its_seeds(report, tmp_path):
         "bounds_seed1.json",
         "bounds_seed2.json",
     ]
-    mean, se, n = report.oracle(results, "", "pendulum")
+    mean, se, n = report.oracle(results, "default", "pendulum")  # falls back to results/<task>
     assert (mean, n) == (-5.0, 3) and se == pytest.approx(1 / 3**0.5)
     row = next(
-        line for line in report.joint_table(results, "", "### t") if "| pendulum | 1 |" in line
+        line
+        for line in report.joint_table(results, "default", "### t")
+        if "| pendulum | 1 |" in line
     )
     # gap closed with the mean oracle: (-20 + 85) / 80 = 0.81 and (-10 + 85) / 80 = 0.94
     assert "| −5.00 ± 0.58 (3 seeds) | 0.81 / 0.94 |" in row
