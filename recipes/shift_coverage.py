@@ -21,8 +21,8 @@ from tensordict import TensorDictBase
 
 from iwvi.config import RunConfig, task_family
 from iwvi.config.hydra import to_run_config
-from iwvi.data import collect_offline_dataset
-from iwvi.tasks import TaskFamily, UniformBox
+from iwvi.tasks import TaskFamily
+from iwvi.trainers.run_dir import collect_run_dataset
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 
@@ -45,17 +45,7 @@ def distance_to_upright(data: TensorDictBase, family: TaskFamily) -> torch.Tenso
 def coverage(config: RunConfig) -> tuple[float, float]:
     """Shares of the offline states near upright (< 0.25π) and of tasks reaching it (< 0.1π)."""
     family = task_family(config)
-    initial = None
-    if config.data.initial_low is not None:
-        initial = UniformBox(config.data.initial_low, config.data.initial_high)
-    data = collect_offline_dataset(
-        family,
-        config.data.num_tasks,
-        config.data.num_transitions,
-        seed=config.seed,
-        action_scale=config.data.action_scale,
-        initial_law=initial,
-    )
+    data = collect_run_dataset(config, family)
     distance = distance_to_upright(data, family)
     near = (distance < 0.25 * math.pi).float().mean().item()
     reaching = (distance < 0.1 * math.pi).any(-1).float().mean().item()

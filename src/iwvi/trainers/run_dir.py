@@ -25,6 +25,7 @@ from iwvi.trainers.checkpoint import ensure_writable_dir
 __all__ = [
     "FORMER_BEHAVIOUR",
     "RUNTIME_ONLY",
+    "collect_run_dataset",
     "config_conflicts",
     "make_offline_data",
     "prepare_run_dir",
@@ -128,6 +129,33 @@ def prepare_run_dir(config: RunConfig, settings: dict[str, Any]) -> Path:
     return run_dir
 
 
+def collect_run_dataset(config: RunConfig, family: TaskFamily) -> TensorDict:
+    """Collects (without saving) the offline dataset that ``config.data`` describes, seeded
+    by ``config.seed``: its sizes, the behaviour's action range and where episodes start.
+
+    Example:
+        >>> from iwvi.config import DataConfig
+        >>> box = DataConfig(num_tasks=4, num_transitions=3, num_validation=1)
+        >>> box.initial_low, box.initial_high = [3.0, 0.0], [3.0, 0.0]
+        >>> config = RunConfig(data=box)
+        >>> collect_run_dataset(config, task_family(config))["observation"][:, 0].tolist()
+        [[3.0, 0.0], [3.0, 0.0], [3.0, 0.0], [3.0, 0.0]]
+    """
+    settings = config.data
+    initial_law = None
+    if settings.initial_low is not None:
+        initial_law = UniformBox(settings.initial_low, settings.initial_high, family.state_names)
+    return collect_offline_dataset(
+        family,
+        num_tasks=settings.num_tasks,
+        num_transitions=settings.num_transitions,
+        seed=config.seed,
+        device=config.device,
+        action_scale=settings.action_scale,
+        initial_law=initial_law,
+    )
+
+
 def make_offline_data(config: RunConfig, run_dir: Path) -> tuple[TaskFamily, TensorDict]:
     """The offline dataset: loaded from data.path, from the run directory, or collected."""
     family = task_family(config)
@@ -138,22 +166,10 @@ def make_offline_data(config: RunConfig, run_dir: Path) -> tuple[TaskFamily, Ten
     if path.exists():
         data, _ = load_dataset(path, family)
         return family, data
-    shape = config.data
-    initial_law = None
-    if shape.initial_low is not None:
-        initial_law = UniformBox(shape.initial_low, shape.initial_high, names=family.state_names)
-    data = collect_offline_dataset(
-        family,
-        num_tasks=shape.num_tasks,
-        num_transitions=shape.num_transitions,
-        seed=config.seed,
-        device=config.device,
-        action_scale=shape.action_scale,
-        initial_law=initial_law,
-    )
+    data = collect_run_dataset(config, family)
     info = {"task": config.task, "variant": config.variant, "seed": config.seed}
-    info["action_scale"] = shape.action_scale
-    if initial_law is not None:
-        info["initial_box"] = [list(shape.initial_low), list(shape.initial_high)]
+    info["action_scale"] = config.data.action_scale
+    if config.data.initial_low is not None:
+        info["initial_box"] = [list(config.data.initial_low), list(config.data.initial_high)]
     save_dataset(data, path, info=info)
     return family, data
