@@ -76,6 +76,7 @@ SEED_COLUMNS = (
 )
 POLICY_COLUMNS = (
     *("seed", "return MAE, standard VI", "return MAE, IW-VI", "RMSE standard / IW"),
+    "error cut by IW (paired per task)",
     "Spearman ρ(μ, viscosity), absolute (the sign of z is arbitrary): standard / IW",
 )
 TABLE1_LEGEND = [
@@ -331,6 +332,39 @@ def _spearman_cell(result: dict) -> str:
     return f"{first:.2f} / {last:.2f}"
 
 
+def error_cut(prediction: dict) -> tuple[float, float] | None:
+    """Mean and s.e. over the tasks of ``|error of standard VI| − |error of IW-VI|`` (the same
+    real return per task), from the per-task returns; ``None`` where they are not recorded.
+
+    Example:
+        >>> fit = lambda predicted: {"real_return": [0.0, 0.0], "predicted_return": predicted}
+        >>> error_cut({"standard_vi": fit([3.0, -2.0]), "iw_vi": fit([1.0, -1.0])})
+        (1.5, 0.5)
+    """
+    standard, iw = prediction["standard_vi"], prediction["iw_vi"]
+    if "predicted_return" not in standard or "predicted_return" not in iw:
+        return None
+    cuts = [
+        abs(ps - rs) - abs(pi - ri)
+        for ps, rs, pi, ri in zip(
+            standard["predicted_return"],
+            standard["real_return"],
+            iw["predicted_return"],
+            iw["real_return"],
+            strict=True,
+        )
+    ]
+    return mean_se(cuts)
+
+
+def _error_cut_cell(prediction: dict) -> str:
+    cut = error_cut(prediction)
+    if cut is None:
+        return "—"
+    mean, se = cut
+    return f"{fmt(mean, se, signed=True)} ({verdict(mean, se).replace('joint', 'IW')})"
+
+
 def policy_table(results: Path, study: str) -> list[str]:
     """The policy-evaluation seeds of one study (``results/<study>/pendulum/``)."""
     titles = {
@@ -351,13 +385,13 @@ def policy_table(results: Path, study: str) -> list[str]:
         lines.append(
             f"| {seed} | {pred['standard_vi']['return_mae']:.2f} | {pred['iw_vi']['return_mae']:.2f} "
             f"| {pred['standard_vi']['return_rmse']:.2f} / {pred['iw_vi']['return_rmse']:.2f} "
-            f"| {_spearman_cell(result)} |"
+            f"| {_error_cut_cell(pred)} | {_spearman_cell(result)} |"
         )
     standard, iw = (
         fmt(*mean_se([r["prediction"][label]["return_mae"] for _, r in found]))
         for label in ("standard_vi", "iw_vi")
     )
-    return [*lines, f"| **mean ± s.e.** | **{standard}** | **{iw}** | | |"]
+    return [*lines, f"| **mean ± s.e.** | **{standard}** | **{iw}** | | | |"]
 
 
 def policy_evaluation(results: Path) -> list[str]:

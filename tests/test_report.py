@@ -166,8 +166,8 @@ def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_pat
     assert policy[policy.index("### Policy evaluation, preset=default") + 2].startswith(
         "Not run yet"
     )
-    assert "| 2 | 3.00 | 2.00 | 4.00 / 3.00 | — |" in policy
-    assert "| 0 | 5.00 | 1.00 | 6.00 / 2.00 | — |" in policy
+    assert "| 2 | 3.00 | 2.00 | 4.00 / 3.00 | — | — |" in policy
+    assert "| 0 | 5.00 | 1.00 | 6.00 / 2.00 | — | — |" in policy
 
 
 def test_runs_from_before_the_mm_loop_are_reported_last_as_superseded(report, tmp_path):
@@ -193,13 +193,26 @@ def test_runs_from_before_the_mm_loop_are_reported_last_as_superseded(report, tm
     default = policy.index("### Policy evaluation, preset=default")
     assert policy[default + 2].startswith("Not run yet")
     assert (
-        "| 0 | 7.00 | 8.00 | 8.00 / 9.00 | — |"
+        "| 0 | 7.00 | 8.00 | 8.00 / 9.00 | — | — |"
         in policy[
             policy.index(
                 "### Policy evaluation, preset=default before the monotone MM loop (superseded)"
             ) :
         ]
     )
+
+
+def test_the_policy_table_pairs_the_two_errors_per_task(report, tmp_path):
+    run = _policy_run(2.0, 1.0)
+    real = [-30.0, -20.0, -10.0]
+    run["prediction"]["standard_vi"] |= {"real_return": real, "predicted_return": [-28, -22, -7]}
+    run["prediction"]["iw_vi"] |= {"real_return": real, "predicted_return": [-29, -21, -11]}
+    path = tmp_path / "default" / "pendulum" / "policy_evaluation_seed0.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(run))
+    row = next(line for line in report.policy_table(tmp_path, "default") if line.startswith("| 0 "))
+    # |errors| (2, 2, 3) against (1, 1, 1): cut 1, 1, 2, mean 1.33, s.e. 0.33: beyond 2 s.e.
+    assert "| +1.33 ± 0.33 (IW better) |" in row
 
 
 def test_studies_without_results_say_not_run_yet(report, tmp_path):
