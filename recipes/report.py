@@ -58,14 +58,23 @@ _DEFAULT_FIGURES = {
     ("joint", "cartpole", "it1_evaluation_trajectories.png"): "cartpole_two_stage_trajectories.png",
     ("joint", "cartpole", "it2_evaluation_trajectories.png"): "cartpole_joint_trajectories.png",
 }
-FIGURES = {
-    **_DEFAULT_FIGURES,
-    # the same figures from the preset=paper runs, as <name>_paper.png
-    **{
-        (kind, f"paper/{task}", name): target.replace(".png", "_paper.png")
-        for (kind, task, name), target in _DEFAULT_FIGURES.items()
-    },
-}
+
+
+def figures_of(studies: tuple[str, ...]) -> dict[tuple[str, str, str], str]:
+    """The paper's figures of ``preset=default`` runs, and of each study in ``studies`` as
+    ``<name>_<study>.png``: ``(run kind, study/task, figure in the run dir) -> docs name``.
+
+    Example:
+        >>> figures_of(("paper",))[("joint", "paper/pendulum", "it2_evaluation_trajectories.png")]
+        'fig7_joint_trajectories_paper.png'
+    """
+    figures = dict(_DEFAULT_FIGURES)
+    for study in studies:
+        for (kind, task, name), target in _DEFAULT_FIGURES.items():
+            figures[kind, f"{study}/{task}", name] = target.replace(".png", f"_{study}.png")
+    return figures
+
+
 SUMMARY_COLUMNS = (
     *("task", "seeds", "random", "two-stage", "joint", "paired joint − two-stage"),
     *("joint better / tie / worse", "oracle (seeds)", "gap closed: two-stage / joint"),
@@ -414,7 +423,8 @@ def copy_figures(runs: Path, dest: Path) -> list[str]:
     still going has figures of its first phases but no ``results.json``)."""
     lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
-    for (kind, task, name), target in FIGURES.items():
+    regimes = sorted({*_regimes(runs / "joint"), *_regimes(runs / PE)})
+    for (kind, task, name), target in figures_of(("paper", *regimes)).items():
         # the lowest finished seed (with a results.json) that has the figure
         seeds = [(s, p) for s, p in _seed_dirs(runs / kind / task) if (p / "results.json").exists()]
         found = [(s, p / "figures" / name) for s, p in seeds if (p / "figures" / name).exists()]

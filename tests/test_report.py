@@ -110,6 +110,21 @@ def test_figures_come_from_the_lowest_finished_seed_that_has_them(report, tmp_pa
     assert not (figures / "fig6_two_stage_trajectories.png").exists()
 
 
+def test_each_study_s_figures_get_its_name(report, tmp_path):
+    runs, figures = tmp_path / "runs", tmp_path / "figures"
+    for study in ("paper", "shift_pendulum_down_weak"):
+        run_dir = runs / "policy_evaluation" / study / "pendulum" / "seed1"
+        (run_dir / "figures").mkdir(parents=True)
+        (run_dir / "figures" / "fig3_log_w.png").write_bytes(study.encode())
+        (run_dir / "results.json").write_text("{}")
+    report.copy_figures(runs, figures)
+    assert (figures / "fig3_log_w_paper.png").read_bytes() == b"paper"
+    assert (
+        figures / "fig3_log_w_shift_pendulum_down_weak.png"
+    ).read_bytes() == b"shift_pendulum_down_weak"
+    assert not (figures / "fig3_log_w.png").exists()  # no preset=default run
+
+
 def _policy_run(mae_standard, mae_iw):
     pred = {"return_mae": mae_standard, "return_rmse": mae_standard + 1.0}
     iw = {"return_mae": mae_iw, "return_rmse": mae_iw + 1.0}
