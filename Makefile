@@ -65,13 +65,15 @@ SHIFT_SEEDS ?= 0,1,2
 shift-study: $(STAMP)
 	$(BIN)/python recipes/joint_opt.py -m shift=$(SHIFT_REGIME) task=$(SHIFT_TASK) seed=$(SHIFT_SEEDS) 'hydra.sweep.subdir=$${name}/shift_$(SHIFT_REGIME)/$${task}/seed$${seed}' hydra/launcher=joblib hydra.launcher.n_jobs=2
 
-# The oracle (SAC with the true parameters), trained ORACLE_TRANSITIONS transitions, its best
-# checked iterate kept, on several seeds: runs/bounds/<task>/seed<k>/bounds.json.
+# The oracle (SAC with the true parameters), trained until ORACLE_PATIENCE checks in a row (one
+# per 5,000 transitions) have not beaten its best, at most ORACLE_TRANSITIONS transitions, its
+# best checked iterate kept, on several seeds: runs/bounds/<task>/seed<k>/bounds.json.
 ORACLE_TASKS ?= pendulum,cartpole
 ORACLE_SEEDS ?= 0,1
 ORACLE_TRANSITIONS ?= 300000
+ORACLE_PATIENCE ?= 10
 oracle: $(STAMP)
-	$(BIN)/python recipes/bounds.py -m task=$(ORACLE_TASKS) seed=$(ORACLE_SEEDS) bounds.oracle_transitions=$(ORACLE_TRANSITIONS) hydra/launcher=joblib hydra.launcher.n_jobs=2
+	$(BIN)/python recipes/bounds.py -m task=$(ORACLE_TASKS) seed=$(ORACLE_SEEDS) bounds.oracle_transitions=$(ORACLE_TRANSITIONS) bounds.oracle_patience=$(ORACLE_PATIENCE) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
 # Policy evaluation (Sect. V-A) over 5 seeds, then the reproduction report (docs/results.md).
 .PHONY: policy-eval report

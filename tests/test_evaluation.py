@@ -99,6 +99,7 @@ def test_the_oracle_keeps_its_best_checked_iterate_by_its_own_objective():
     assert [c["transitions"] for c in checks] == [32, 64, 96]
     best = max(checks, key=lambda c: c["mean"])
     assert out["oracle"]["kept_transitions"] == best["transitions"]
+    assert out["oracle"]["trained_transitions"] == 96  # no patience: the whole budget
     # without an objective: the last iterate, no checks recorded
     torch.manual_seed(0)
     plain = evaluate_bounds(family, kwargs, random=False, oracle_sac=sac)

@@ -104,6 +104,22 @@ def test_degrading_phase_returns_the_best_checked_iterate():
     assert planner.transitions == 96  # the counters and the replay buffer are kept
 
 
+def test_check_patience_ends_a_degrading_phase_early_with_its_best_iterate():
+    env, estimator = StillEnv(4), ObjectiveEstimator(StillEnv(16), gamma=0.9, max_steps=10)
+    start = still_actor_state(SACPlanner(env, SACConfig(**TINY)))
+    degrading = dict(critic_lr=1.0, warmup_transitions=0, total_transitions=320, check_every=32)
+    cfg = SACConfig(**TINY, **degrading, check_patience=2)
+    planner = SACPlanner(env, cfg, init_state=start, objective=estimator)
+    stats = planner.train(progress=False)
+    # the start (J = 0) is the best; two checks that do not beat it end the phase
+    assert [c.transitions for c in planner.checks] == [0, 32, 64]
+    assert stats["transitions"] == 64 < 320 and planner.kept_check is planner.checks[0]
+    assert estimator.estimate(planner.policy).mean == 0.0
+    # without patience the same phase runs its whole budget
+    full = SACPlanner(env, SACConfig(**TINY, **degrading), init_state=start, objective=estimator)
+    assert full.train(progress=False)["transitions"] == 320
+
+
 def test_checks_do_not_change_the_training_trajectory():
     def run(objective):
         env = TaskFamilyEnv(ViscousPendulum(), [2])

@@ -63,6 +63,9 @@ class SACConfig:
     """Transitions between two checks of the objective J (best-iterate selection), used only
     when the planner is given an :class:`~iwvi.planning.ObjectiveEstimator`; ``0``/``None``:
     no checks (the planner returns its last iterate, as before)."""
+    check_patience: int = 0
+    """With objective checks: end the phase once this many checks in a row have not beaten
+    the best one (it returns the best); ``0``: always the full budget."""
     warm_start: str = "warm"
     """What a warm start (``init_state``, :meth:`SACPlanner.warm_start`) copies: ``"warm"``
     actor, critics and targets (fresh Adam); ``"warm_optimizer"`` the same and Adam's state
@@ -91,6 +94,7 @@ class SACConfig:
         check_field(
             self, "check_every", self.check_every is None or self.check_every >= 0, ">= 0 or None"
         )
+        check_field(self, "check_patience", self.check_patience >= 0, ">= 0")
         modes = " | ".join(repr(m) for m in WARM_START_MODES)
         check_field(self, "warm_start", self.warm_start in WARM_START_MODES, modes)
         check_field(self, "angle_turns", self.angle_turns > 0, "> 0")

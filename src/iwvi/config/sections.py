@@ -263,9 +263,13 @@ class BoundsConfig:
     """with sac.check_every, the oracle returns its best checked iterate by its discounted
     return on objective.episodes real episodes (tasks and starts drawn apart from the
     evaluation's); False: its last iterate"""
+    oracle_patience: int = 0
+    """with those checks: the oracle stops training once this many checks in a row (one every
+    sac.check_every transitions) have not beaten its best; 0: all oracle_transitions"""
 
     def __post_init__(self) -> None:
         check_field(self, "oracle_transitions", self.oracle_transitions > 0, "> 0")
+        check_field(self, "oracle_patience", self.oracle_patience >= 0, ">= 0")
 
 
 @dataclass

@@ -85,7 +85,8 @@ def evaluate_bounds(
     ``eval_kwargs`` go to :func:`~iwvi.evaluation.evaluate_in_real_bamdp` (same tasks as the
     methods: the same ``num_tasks`` and ``seed``). With ``objective``
     (:func:`oracle_objective`) the oracle keeps its best checked iterate and the result
-    records its checks (``oracle["checks"]``, ``oracle["kept_transitions"]``).
+    records its checks (``oracle["checks"]``, ``oracle["kept_transitions"]``) and how long it
+    trained (``oracle["trained_transitions"]``, below the budget where its patience ended it).
     ``oracle_training`` (``resume``, ``checkpoint``, ``checkpoint_every``) goes to
     :func:`train_oracle`.
 
@@ -117,4 +118,5 @@ def evaluate_bounds(
         if oracle.kept_check is not None:
             bounds["oracle"]["checks"] = [check._asdict() for check in oracle.checks]
             bounds["oracle"]["kept_transitions"] = oracle.kept_check.transitions
+            bounds["oracle"]["trained_transitions"] = oracle.transitions  # < budget: patience
     return bounds

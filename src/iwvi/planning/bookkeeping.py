@@ -141,8 +141,8 @@ class IterateSelector:
         >>> selector = IterateSelector()
         >>> for i, score in enumerate([-3.0, -1.0, -2.0]):
         ...     selector.offer(ObjectiveCheck(i, i, score, 0.1), snapshot=lambda i=i: i)
-        >>> selector.best.mean, selector.snapshot, len(selector.checks)
-        (-1.0, 1, 3)
+        >>> selector.best.mean, selector.snapshot, len(selector.checks), selector.stale_checks
+        (-1.0, 1, 3, 1)
     """
 
     def __init__(self) -> None:
@@ -167,6 +167,11 @@ class IterateSelector:
             "objective_checks": len(self.checks),
             "kept_transitions": self.best.transitions,
         }
+
+    @property
+    def stale_checks(self) -> int:
+        """How many checks came after the best one without beating it."""
+        return 0 if self.best is None else len(self.checks) - 1 - self.checks.index(self.best)
 
     @property
     def last_is_best(self) -> bool:

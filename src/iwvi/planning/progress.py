@@ -104,6 +104,14 @@ class TrainProgress:
             selector=IterateSelector() if check_every else None,
         )
 
+    def stale(self, patience: int) -> bool:
+        """Whether ``patience`` checks in a row have not beaten the best (never for 0)."""
+        return (
+            bool(patience)
+            and self.selector is not None
+            and (self.selector.stale_checks >= patience)
+        )
+
     def state_dict(self, seconds: float = 0.0) -> dict[str, Any]:
         """Everything but the device; ``seconds``: time spent so far in this process."""
         return {

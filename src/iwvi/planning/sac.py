@@ -249,7 +249,8 @@ class SACPlanner:
             ``objective`` and ``objective_stderr`` (J of the returned iterate),
             ``objective_last`` (J of the last iterate), ``objective_checks`` (how many) and
             ``kept_transitions`` (when the returned iterate was checked); the checks are in
-            :attr:`checks`, the kept one in :attr:`kept_check`.
+            :attr:`checks`, the kept one in :attr:`kept_check` (``check_patience`` may end
+            the call early).
         """
         every = self.config.check_every if self.objective is not None else None
         run, self._resumed = self._resumed, None
@@ -276,7 +277,7 @@ class SACPlanner:
             mininterval=2.0,
         )
         with bar:
-            while self.transitions < run.stop:
+            while self.transitions < run.stop and not run.stale(self.config.check_patience):
                 warmup = self.transitions < self.config.warmup_transitions
                 td = self._collect()  # random actions while warmup
                 ready = len(self.replay_buffer) >= self.config.batch_size

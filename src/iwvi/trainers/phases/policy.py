@@ -252,13 +252,18 @@ def oracle_settings(
         >>> from iwvi.config import BoundsConfig, RunConfig
         >>> from iwvi.tasks import ViscousPendulum
         >>> sac, objective = oracle_settings(RunConfig(bounds=BoundsConfig(oracle=True,
-        ...     oracle_transitions=300_000)), ViscousPendulum())
-        >>> sac.total_transitions, objective.num_episodes
-        (300000, 200)
+        ...     oracle_transitions=300_000, oracle_patience=10)), ViscousPendulum())
+        >>> sac.total_transitions, sac.check_patience, objective.num_episodes
+        (300000, 10, 200)
     """
     if not config.bounds.oracle:
         return None, None
-    sac = dataclasses.replace(config.sac, total_transitions=config.bounds.oracle_transitions)
+    bounds = config.bounds
+    sac = dataclasses.replace(
+        config.sac,
+        total_transitions=bounds.oracle_transitions,
+        check_patience=bounds.oracle_patience,
+    )
     if not (config.bounds.oracle_best_iterate and config.sac.check_every):
         return sac, None
     seed = config.objective.seed + config.seed + 1  # apart from the evaluation's streams
