@@ -77,8 +77,11 @@ oracle: $(STAMP)
 
 # Policy evaluation (Sect. V-A) over 5 seeds, then the reproduction report (docs/results.md).
 .PHONY: policy-eval report
+# PE_SHIFT=pendulum_down_weak runs it on that regime's offline data (recipes/config/shift/).
+PE_SEEDS ?= 0,1,2,3,4
+PE_SHIFT ?=
 policy-eval: $(STAMP)
-	$(BIN)/python recipes/policy_evaluation.py -m preset=$(PRESET) seed=0,1,2,3,4 $(SWEEP_SUBDIR) hydra/launcher=joblib hydra.launcher.n_jobs=2
+	$(BIN)/python recipes/policy_evaluation.py -m preset=$(PRESET) seed=$(PE_SEEDS) $(if $(PE_SHIFT),shift=$(PE_SHIFT) 'hydra.sweep.subdir=$${name}/shift_$(PE_SHIFT)/$${task}/seed$${seed}',$(SWEEP_SUBDIR)) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
 report: $(STAMP)
 	$(BIN)/python recipes/report.py $(ARGS)
