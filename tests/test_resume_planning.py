@@ -5,20 +5,13 @@ import dataclasses
 import pytest
 import torch
 
-from iwvi.config import SACConfig
 from iwvi.planning import ObjectiveEstimator, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
+from test_evaluation import TINY_ORACLE_SAC
 from test_trainer import make_trainer, tiny_config
 
-SAC = SACConfig(
-    hidden=(16, 16),
-    batch_size=16,
-    warmup_transitions=16,
-    total_transitions=96,
-    num_envs=4,
-    check_every=16,
-)
+SAC = dataclasses.replace(TINY_ORACLE_SAC, check_every=16)
 
 
 class Interrupted(Exception):
