@@ -169,18 +169,23 @@ def _copy_runs(src: Path, dest: Path, file: str, kind: str, done: Callable[[dict
 
 def collect(runs: Path, out_results: Path) -> None:
     """Copies every finished run under ``runs`` into ``out_results`` (see the module doc)."""
-    kinds = {  # kind: (its file, its studies, tasks, whether a result is finished)
-        "joint": ("results.json", _regimes(runs / "joint"), TASKS, lambda r: "joint_return" in r),
-        "bounds": ("bounds.json", None, TASKS, lambda r: True),
-        PE: ("results.json", _regimes(runs / PE, (DEFAULT,)), ("pendulum",), _predicted),
+    # kind: (its file, its studies, tasks, whether a result is finished, where the runs of
+    # run dirs that name no study go: preset=default runs to results/default, the oracle to
+    # results/<task>, which every study without its own oracle reads)
+    kinds = {
+        "joint": ("results.json", _regimes(runs / "joint"), TASKS, _joint_done, DEFAULT),
+        "bounds": ("bounds.json", [], TASKS, lambda r: True, ""),
+        PE: ("results.json", _regimes(runs / PE, (DEFAULT,)), ("pendulum",), _predicted, DEFAULT),
     }
-    for kind, (file, regimes, tasks, done) in kinds.items():
-        for study in ("", "paper", *(regimes or ())):
-            # a preset=default run (no study in its run dir) is recorded under results/default
-            recorded = DEFAULT if study == "" and regimes is not None else study
+    for kind, (file, regimes, tasks, done, unnamed) in kinds.items():
+        for study in ("", "paper", *regimes):
             for task in tasks:
-                src, dest = runs / kind / study / task, out_results / recorded / task
+                src, dest = runs / kind / study / task, out_results / (study or unnamed) / task
                 _copy_runs(src, dest, file, kind, done)
+
+
+def _joint_done(result: dict) -> bool:
+    return "joint_return" in result
 
 
 def _predicted(result: dict) -> bool:

@@ -29,6 +29,11 @@ __all__ = [
 ]
 
 
+COLLECTION_SETTINGS = {"action_scale": 1.0, "initial_low": None, "initial_high": None}
+"""The ``data`` fields that shape collected data, with their unset values (a saved dataset
+at ``data.path`` is loaded as it is, so none may be set with it)."""
+
+
 def check_run_config(cfg: DictConfig, config: RunConfig) -> None:
     """All the checks below, for the Hydra config ``cfg`` and its typed form ``config``.
 
@@ -42,17 +47,13 @@ def check_run_config(cfg: DictConfig, config: RunConfig) -> None:
     belief_factory(config.belief.kind)  # the kind is registered (ValueError naming the kinds)
     if config.data.path is not None:
         check_dataset_sizes(config, dataset_batch_size(config.data.path))
-        if config.data.action_scale != 1:
-            raise ValueError(
-                f"data.action_scale={config.data.action_scale} shapes collected data, but "
-                f"data.path={config.data.path!r} loads a saved dataset; leave data.action_scale=1"
-            )
-        if config.data.initial_low is not None:
-            raise ValueError(
-                f"data.initial_low={config.data.initial_low} shapes collected data, but "
-                f"data.path={config.data.path!r} loads a saved dataset; leave data.initial_low "
-                "and data.initial_high unset"
-            )
+        for name, unset in COLLECTION_SETTINGS.items():
+            value = getattr(config.data, name)
+            if value != unset:
+                raise ValueError(
+                    f"data.{name}={value} shapes collected data, but data.path="
+                    f"{config.data.path!r} loads a saved dataset; leave data.{name}={unset}"
+                )
 
 
 def check_known_keys(cfg: DictConfig) -> None:
