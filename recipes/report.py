@@ -423,12 +423,13 @@ def policy_evaluation(results: Path) -> list[str]:
     return lines
 
 
-def copy_figures(runs: Path, dest: Path) -> list[str]:
+def copy_figures(runs: Path, dest: Path, recorded: tuple[str, ...] = ()) -> list[str]:
     """Copies each paper figure from the lowest-numbered finished seed that has it (a run
-    still going has figures of its first phases but no ``results.json``)."""
+    still going has figures of its first phases but no ``results.json``); the figures of the
+    regimes in ``recorded`` (studies whose runs live in another runs folder) stay listed."""
     lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
-    regimes = sorted({*_regimes(runs / "joint"), *_regimes(runs / PE)})
+    regimes = sorted({*_regimes(runs / "joint"), *_regimes(runs / PE), *recorded})
     for (kind, task, name), target in figures_of(("paper", *regimes)).items():
         # the lowest finished seed (with a results.json) that has the figure
         seeds = [(s, p) for s, p in _seed_dirs(runs / kind / task) if (p / "results.json").exists()]
@@ -465,7 +466,8 @@ def main(argv: list[str] | None = None) -> None:
     collect(args.runs, args.results)
     lines = joint_studies(args.results)
     lines += policy_evaluation(args.results)
-    lines += copy_figures(args.runs, args.doc.parent / "figures")
+    recorded = tuple(_regimes(args.results))
+    lines += copy_figures(args.runs, args.doc.parent / "figures", recorded)
     write_section(args.doc, lines)
     print("\n".join(lines))
 

@@ -125,6 +125,16 @@ def test_each_study_s_figures_get_its_name(report, tmp_path):
     assert not (figures / "fig3_log_w.png").exists()  # no preset=default run
 
 
+def test_a_recorded_regime_s_figures_stay_listed_when_its_runs_are_elsewhere(report, tmp_path):
+    runs, figures = tmp_path / "runs", tmp_path / "figures"
+    (runs / "joint").mkdir(parents=True)
+    figures.mkdir()
+    (figures / "fig3_log_w_shift_x.png").write_bytes(b"made from another runs folder")
+    listed = "\n".join(report.copy_figures(runs, figures, ("shift_x",)))
+    assert "fig3_log_w_shift_x.png" in listed and "an earlier report's" in listed
+    assert "fig3_log_w_shift_x.png" not in "\n".join(report.copy_figures(runs, figures))
+
+
 def _policy_run(mae_standard, mae_iw):
     pred = {"return_mae": mae_standard, "return_rmse": mae_standard + 1.0}
     iw = {"return_mae": mae_iw, "return_rmse": mae_iw + 1.0}
