@@ -153,7 +153,9 @@ def plot_trajectories(
     """State trajectories ``[tasks, T, S]`` of a policy in the real BAMDP (Figs. 6–7)."""
     num = min(max_tasks, states.shape[0])
     dims = states.shape[-1]
-    fig, axes = plt.subplots(1, dims, figsize=(3.5 * dims, 2.8), squeeze=False)
+    fig, axes = plt.subplots(
+        1, dims, figsize=(3.5 * dims, 2.8), squeeze=False, layout="constrained"
+    )
     for d in range(dims):
         ax = axes[0][d]
         for m in range(num):
