@@ -81,7 +81,8 @@ SUMMARY_COLUMNS = (
 )
 SEED_COLUMNS = (
     *("task", "seed", "two-stage", "joint", "paired", "verdict", "model return MAE it1 / it2"),
-    *("model return bias it1 / it2", "MM kept new policy", "κ̃ it1 / it2", "wall time (min)"),
+    *("model return bias it1 / it2", "MM kept new policy", "κ̃ it1 / it2"),
+    *("wall / thread time (min)", "CPU"),
 )
 POLICY_COLUMNS = (
     *("seed", "return MAE, standard VI", "return MAE, IW-VI", "RMSE standard / IW"),
@@ -94,7 +95,9 @@ TABLE1_LEGEND = [
     "(mean ± s.e. over the tasks; joint better if the mean > 2 s.e., worse if < −2 s.e., else tie),",
     "then mean ± s.e. of the per-seed means. Oracle: mean ± s.e. over its seeds. Gap closed:",
     "(return − random) / (oracle − random). Model return MAE / bias: predicted − real return of the",
-    "iteration's policy over the offline tasks. MM kept new policy: the MM step's test. —: absent.",
+    "iteration's policy over the offline tasks. MM kept new policy: the MM step's test. Wall /",
+    "thread time: the phases' sum (thread time leaves out pauses; resumed: a phase resumed from",
+    "a checkpoint inside it counts only its last part). CPU: what the phases ran on. —: absent.",
 ]
 
 
@@ -229,6 +232,32 @@ def _per_iteration(its: dict, key: str, show: Callable, skip_first: bool = False
     return " / ".join("—" if c is None else show(c) for c in cells)
 
 
+def _time_cell(r: dict) -> str:
+    """Wall and thread minutes of the phases; ``resumed`` where a phase was resumed from a
+    checkpoint inside it (its time then counts only the last part, and wall time counts any
+    pause of the process)."""
+    thread = r.get("total_cpu_seconds")
+    cell = f"{r['total_seconds'] / 60:.1f} / " + ("—" if thread is None else f"{thread / 60:.1f}")
+    resumed = any("resumed_at" in phase for phase in r.get("phases", {}).values())
+    return cell + (" (resumed)" if resumed else "")
+
+
+def _machine_cell(r: dict) -> str:
+    """The CPU models the phases ran on, with "native bf16" or "no native bf16"; — if the
+    run predates the record.
+
+    Example:
+        >>> machine = {"cpu": "AMD EPYC", "native_bf16": False}
+        >>> _machine_cell({"phases": {"a": {"machine": machine}, "b": {}}})
+        'AMD EPYC (no native bf16)'
+    """
+    machines = [p["machine"] for p in r.get("phases", {}).values() if "machine" in p]
+    names = dict.fromkeys(
+        f"{m['cpu']} ({'native' if m['native_bf16'] else 'no native'} bf16)" for m in machines
+    )
+    return "; ".join(names) or "—"
+
+
 def _seed_row(task: str, seed: int, r: dict) -> str:
     its, p = r["iterations"], r["paired_difference"]
     mae = _per_iteration(its, "return_error/return_mae", fmt)
@@ -238,8 +267,7 @@ def _seed_row(task: str, seed: int, r: dict) -> str:
     return (
         f"| {task} | {seed} | {fmt(r['two_stage_return'])} | {fmt(r['joint_return'])} | "
         f"{fmt(p['mean'], p['stderr'], signed=True)} | {verdict(p['mean'], p['stderr'])} | "
-        f"{mae} | {bias} | {mm} | {kappas} | "
-        f"{r['total_seconds'] / 60:.1f} |"
+        f"{mae} | {bias} | {mm} | {kappas} | {_time_cell(r)} | {_machine_cell(r)} |"
     )
 
 

@@ -57,7 +57,10 @@ from joint_opt import run as run_recipe
 from test_trainer import REPO, TINY_OVERRIDES, Interrupt, make_trainer, tiny_config
 
 CONFIG_DIR = str(REPO / "recipes" / "config")
-TIMING_KEYS = {"seconds", "fit_seconds", "total_seconds", "peak_rss_mb"}
+TIMING_KEYS = {
+    *("seconds", "cpu_seconds", "fit_seconds", "total_seconds", "total_cpu_seconds"),
+    "peak_rss_mb",
+}
 
 
 def without_timings(value):

@@ -334,3 +334,15 @@ def test_model_error_and_mm_step_per_seed_or_a_dash(report, tmp_path):
         ["3.25 / 1.50", "−2.50 / +0.75", "no"],
         ["— / 1.00", "— / +0.50", "yes"],
     ]
+
+
+def test_the_seed_row_names_the_cpu_and_thread_time_and_marks_a_resumed_run(report):
+    epyc, xeon = ({"cpu": name, "native_bf16": bf16} for name, bf16 in (("EPYC", 0), ("Xeon", 1)))
+    run = _run(-20.0, -19.0, 1.0) | {"total_seconds": 6000.0, "total_cpu_seconds": 4800.0}
+    run["phases"] = {"it1/vae": {"machine": epyc}, "it1/planning": {"machine": xeon}}
+    row = report._seed_row("cartpole", 3, run)
+    assert row.endswith("| 100.0 / 80.0 | EPYC (no native bf16); Xeon (native bf16) |")
+    run["phases"]["it1/planning"]["resumed_at"] = [40000]
+    assert "| 100.0 / 80.0 (resumed) |" in report._seed_row("cartpole", 3, run)
+    older = _run(-20.0, -19.0, 1.0)  # before phases recorded their machine and thread time
+    assert report._seed_row("cartpole", 3, older).endswith("| 10.0 / — | — |")

@@ -24,6 +24,7 @@ from iwvi.models import ModelConfig
 from iwvi.tasks import make_family
 from iwvi.trainers import HOOK_POINTS, FitConfig, RunContext, Trainer, make_run_state, programs
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from iwvi.trainers.machine import describe_machine
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -81,6 +82,39 @@ def test_full_trainer_smoke(task, tmp_path):
     assert sum(point == "on_checkpoint" for point, _ in seen) == len(names)
     on_disk = json.loads((tmp_path / "results.json").read_text())
     assert on_disk["joint_return"] == results["joint_return"]
+    # each phase names the machine it ran on and its thread time, which a sleep does not add to
+    machine = describe_machine()
+    assert all(results["phases"][name]["machine"] == machine for name in names)
+    for name in names:
+        record = results["phases"][name]
+        assert 0 <= record["cpu_seconds"] <= record["seconds"] + 0.05, name
+    planning = results["phases"]["it1/planning"]["cpu_seconds"]
+    assert 0 < planning <= results["total_cpu_seconds"] <= results["total_seconds"] + 1
+
+
+def test_thread_time_leaves_out_a_paused_phase(tmp_path):
+    """A phase that waits (a paused process, a sleep) adds wall time but no thread time."""
+    from dataclasses import dataclass
+
+    from iwvi.trainers.phases import Phase
+
+    @dataclass(frozen=True)
+    class Wait(Phase):
+        def run(self, state, context):
+            time.sleep(0.3)
+            return state
+
+    config = tiny_config(outer=1)
+    family = make_family(config.task)
+    data = collect_offline_dataset(family, config.data.num_tasks, config.data.num_transitions)
+    trainer = Trainer(
+        [Wait("wait", 1)],
+        make_run_state(config, family, data),
+        RunContext(config, family),
+        tmp_path,
+    )
+    record = trainer.train()["phases"]["wait"]
+    assert record["seconds"] >= 0.3 and record["cpu_seconds"] < 0.1
 
 
 def test_two_stage_is_one_outer_iteration(tmp_path):

@@ -13,6 +13,7 @@ import torch
 
 from iwvi.trainers.checkpoint import ensure_writable_dir, load_checkpoint, save_checkpoint
 from iwvi.trainers.context import RunContext
+from iwvi.trainers.machine import describe_machine
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.state import RunState
 
@@ -95,6 +96,7 @@ class Trainer:
         self.checkpoint_path = self.run_dir / "checkpoint.pt"
         self._ops: dict[str, list[Op]] = {point: [] for point in HOOK_POINTS}
         context.checkpoint = self.save  # a planning phase checkpoints while it runs
+        self.machine = describe_machine()  # what this process runs on, in each phase record
 
     @property
     def phase_names(self) -> list[str]:
@@ -122,14 +124,17 @@ class Trainer:
                 continue
             torch.manual_seed(phase_seed(seed, index))
             self._call("pre_phase", phase)
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.thread_time()
             self.state = state = phase.run(state, self.context)
-            seconds = time.perf_counter() - start
+            seconds, cpu_seconds = time.perf_counter() - start, time.thread_time() - start_cpu
             state.phase_progress = None  # the phase is done
             if phase.hook != "post_phase":
                 self._call(phase.hook, phase)
             record = state.phase_record(phase.name)
+            # wall and thread time of this process's part (a resumed phase: since `resumed_at`)
             record["seconds"] = round(seconds, 2)
+            record["cpu_seconds"] = round(cpu_seconds, 2)
+            record["machine"] = self.machine
             record["peak_rss_mb"] = round(peak_rss_mb(), 1)  # of the process, so far
             self.context.log_scalar(f"{phase.name}/seconds", seconds, state.completed)
             state.completed = index + 1
@@ -173,9 +178,9 @@ class Trainer:
                 "mean": float(diff.mean()),
                 "stderr": float(diff.std() / len(diff) ** 0.5),
             }
-        results["total_seconds"] = round(
-            sum(p.get("seconds", 0.0) for p in results["phases"].values()), 1
-        )
+        phases = results["phases"].values()
+        results["total_seconds"] = round(sum(p.get("seconds", 0.0) for p in phases), 1)
+        results["total_cpu_seconds"] = round(sum(p.get("cpu_seconds", 0.0) for p in phases), 1)
         with open(self.run_dir / "results.json", "w") as f:
             json.dump(results, f, indent=2)
 
