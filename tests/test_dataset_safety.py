@@ -137,6 +137,11 @@ def test_an_interrupted_save_leaves_nothing_half_written(data, tmp_path, monkeyp
 
 def test_kill_9_while_saving_leaves_no_dataset_or_a_whole_one(tmp_path):
     big = collect_offline_dataset(ViscousPendulum(), num_tasks=100, num_transitions=200, seed=0)
+    save_seconds = float("inf")  # kills land within a save's time on this machine
+    for timed in ("timed0", "timed1"):  # the faster of two (the first pays for warm-up)
+        start = time.perf_counter()
+        save_dataset(big, tmp_path / timed)
+        save_seconds = min(save_seconds, time.perf_counter() - start)
     rng = random.Random(0)
     outcomes = set()
     for attempt in range(6):
@@ -147,7 +152,7 @@ def test_kill_9_while_saving_leaves_no_dataset_or_a_whole_one(tmp_path):
                 save_dataset(big, path)
             finally:
                 os._exit(0)
-        time.sleep(rng.uniform(0.0, 0.03))
+        time.sleep(rng.uniform(0.0, 0.5) * save_seconds)
         os.kill(pid, signal.SIGKILL)
         os.waitpid(pid, 0)
         if path.exists():
