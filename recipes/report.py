@@ -321,12 +321,17 @@ def verdict_line(task: str, rows: list[tuple[int, dict]]) -> str:
 
 
 def joint_table(
-    results: Path, study: str, heading: str, paper: bool = False, note: str | None = None
+    results: Path,
+    study: str,
+    heading: str,
+    paper: bool = False,
+    note: str | None = None,
+    tasks: tuple[str, ...] = TASKS,
 ) -> list[str]:
-    """One Table-1-like study (``results/<study>/<task>/joint_seed<k>.json``): its summary
-    table (the paper's numbers beside it if ``paper``; ``note`` above it), one verdict
-    sentence per task and the per-seed table."""
-    found = {task: _recorded(results / study, task, "joint") for task in TASKS}
+    """One Table-1-like study (``results/<study>/<task>/joint_seed<k>.json``) over ``tasks``:
+    its summary table (the paper's numbers beside it if ``paper``; ``note`` above it), one
+    verdict sentence per task and the per-seed table; a task without runs reads "not run yet"."""
+    found = {task: _recorded(results / study, task, "joint") for task in tasks}
     lines = ["", heading, "", *([f"{note}.", ""] if note else [])]
     if not any(found.values()):
         return [*lines, _not_run(Path(study, "<task>", "joint_seed<k>.json"))]
@@ -353,11 +358,14 @@ def joint_studies(results: Path) -> list[str]:
         lines += joint_table(results, SUPERSEDED, heading, paper=True, note=SUPERSEDED_NOTE)
     lines += ["", "## Covariate shift (generated)", ""]
     lines.append("Layout as in Table 1; only the offline data differ from preset=default.")
-    regimes = [
-        s for s in _regimes(results) if any(_recorded(results / s, t, "joint") for t in TASKS)
-    ]
-    for regime in regimes:
-        lines += joint_table(results, regime, f"### Covariate shift, regime `{regime}`")
+    regimes = {
+        regime: tasks
+        for regime in _regimes(results)
+        if (tasks := tuple(t for t in TASKS if _recorded(results / regime, t, "joint")))
+    }
+    for regime, tasks in regimes.items():
+        heading = f"### Covariate shift, regime `{regime}`"
+        lines += joint_table(results, regime, heading, tasks=tasks)
     return (
         lines
         if regimes

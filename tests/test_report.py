@@ -182,6 +182,7 @@ def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_pat
     shift = "\n".join(_section(text, "### Covariate shift, regime `shift_a0.3`"))
     assert "| cartpole | 1 | −80.00 | −40.00 | **−30.00** | +10.00 | 1 / 0 / 0 |" in shift
     assert "−58.49" not in shift  # the paper's numbers only beside the two Table 1s
+    assert "| pendulum |" not in shift  # a regime lists only the tasks it was run on
     assert "### Covariate shift, regime `previous`" not in text
     # the policy evaluation: preset=default not run yet, then paper, then the regime
     policy = _section(text, "## Policy evaluation (generated)")
