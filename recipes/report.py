@@ -92,7 +92,8 @@ POLICY_COLUMNS = (
 TABLE1_LEGEND = [
     "Discounted return (γ = 0.99) over 100 fresh real tasks per seed, deterministic policy, online",
     "belief. Cells: mean ± s.e. across seeds. Paired: joint − two-stage on the same tasks, per seed",
-    "(mean ± s.e. over the tasks; joint better if the mean > 2 s.e., worse if < −2 s.e., else tie),",
+    "(mean ± s.e. over the tasks; joint better if the mean > 2 s.e., worse if < −2 s.e., else tie;",
+    "tie (same policy) where joint returned the two-stage policy),",
     "then mean ± s.e. of the per-seed means. Oracle: mean ± s.e. over its seeds. Gap closed:",
     "(return − random) / (oracle − random). Model return MAE / bias: predicted − real return of the",
     "iteration's policy over the offline tasks. MM kept new policy: the MM step's test. Wall /",
@@ -140,6 +141,31 @@ def verdict(mean: float, stderr: float) -> str:
     if mean > 2 * stderr:
         return "joint better"
     return "joint worse" if mean < -2 * stderr else "tie"
+
+
+def kept_previous_policy(result: dict) -> bool:
+    """Whether the run's joint policy is the one its last outer iteration started from: the MM
+    step rejected the new iterate, or the planning phase kept its check at 0 transitions.
+
+    Example:
+        >>> it2 = {"mm": {"accepted": True}, "objective": {"kept": {"transitions": 0}}}
+        >>> kept_previous_policy({"iterations": {"1": {}, "2": it2}})
+        True
+    """
+    its = result.get("iterations", {})
+    if len(its) < 2:
+        return False
+    last = its[max(its, key=int)]
+    kept = last.get("objective", {}).get("kept", {})
+    return last.get("mm", {}).get("accepted") is False or kept.get("transitions") == 0
+
+
+def seed_verdict(result: dict) -> str:
+    """:func:`verdict` of one run, or "tie (same policy)" where joint returned the two-stage
+    policy: a paired difference then comes from the belief alone, however small its s.e."""
+    if kept_previous_policy(result):
+        return "tie (same policy)"
+    return verdict(result["paired_difference"]["mean"], result["paired_difference"]["stderr"])
 
 
 def _seed_dirs(root: Path) -> list[tuple[int, Path]]:
@@ -266,17 +292,16 @@ def _seed_row(task: str, seed: int, r: dict) -> str:
     mm = _per_iteration(its, "mm/accepted", lambda v: "yes" if v else "no", skip_first=True)
     return (
         f"| {task} | {seed} | {fmt(r['two_stage_return'])} | {fmt(r['joint_return'])} | "
-        f"{fmt(p['mean'], p['stderr'], signed=True)} | {verdict(p['mean'], p['stderr'])} | "
+        f"{fmt(p['mean'], p['stderr'], signed=True)} | {seed_verdict(r)} | "
         f"{mae} | {bias} | {mm} | {kappas} | {_time_cell(r)} | {_machine_cell(r)} |"
     )
 
 
 def _counts(rows: list[tuple[int, dict]]) -> tuple[int, int, int]:
     """Seeds where joint is better, ties and is worse."""
-    verdicts = [
-        verdict(r["paired_difference"]["mean"], r["paired_difference"]["stderr"]) for _, r in rows
-    ]
-    return tuple(verdicts.count(v) for v in ("joint better", "tie", "joint worse"))
+    verdicts = [seed_verdict(r) for _, r in rows]
+    better, worse = verdicts.count("joint better"), verdicts.count("joint worse")
+    return better, len(verdicts) - better - worse, worse
 
 
 def _seeds(n: int) -> str:

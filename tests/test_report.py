@@ -347,3 +347,22 @@ def test_the_seed_row_names_the_cpu_and_thread_time_and_marks_a_resumed_run(repo
     assert "| 100.0 / 80.0 (resumed) |" in report._seed_row("cartpole", 3, run)
     older = _run(-20.0, -19.0, 1.0)  # before phases recorded their machine and thread time
     assert report._seed_row("cartpole", 3, older).endswith("| 10.0 / — | — |")
+
+
+def test_a_run_that_returned_the_two_stage_policy_is_a_tie_whatever_its_stderr(report, tmp_path):
+    results = tmp_path / "res"
+    same = _run(-10.15, -10.11, 0.04, stderr=0.01)  # beyond 2 s.e., but the same policy
+    same["iterations"]["2"].update(mm={"accepted": True}, objective={"kept": {"transitions": 0}})
+    rejected = _run(-10.0, -9.0, 1.0, stderr=0.1)
+    rejected["iterations"]["2"]["mm"] = {"accepted": False}
+    new = _run(-10.0, -9.0, 1.0, stderr=0.1)
+    new["iterations"]["2"].update(mm={"accepted": True}, objective={"kept": {"transitions": 5}})
+    for seed, result in enumerate([same, rejected, new]):
+        path = results / "pendulum" / f"joint_seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result))
+    lines = report.joint_table(results, "", "### t")
+    assert "| 1 / 2 / 0 |" in next(line for line in lines if line.startswith("| pendulum | 3 |"))
+    per_seed = lines[lines.index("Per seed:") :]
+    verdicts = [line.split(" | ")[5] for line in per_seed if line.startswith("| pendulum | ")]
+    assert verdicts == ["tie (same policy)", "tie (same policy)", "joint better"]
