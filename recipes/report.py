@@ -14,8 +14,10 @@ last, paired on the same evaluation tasks) to ``results/<study>/<task>/joint_see
 superseded.
 
 The tables are made from ``results/`` (runs recorded there earlier count even when their run
-directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``
-and rewrites docs/results.md between the ``<!-- generated:begin/end -->`` markers.
+directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``,
+draws the plain model's error where the two-stage policy goes (every study, from ``results/``)
+as ``docs/figures/two_stage_return_error.png`` and rewrites docs/results.md between the
+``<!-- generated:begin/end -->`` markers.
 
     python recipes/report.py                # from ./runs
     python recipes/report.py --runs /elsewhere/runs
@@ -29,6 +31,8 @@ import math
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+
+from iwvi.evaluation.figures import plot_return_error_grid
 
 REPO = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- generated:begin -->", "<!-- generated:end -->"
@@ -504,6 +508,52 @@ def copy_figures(runs: Path, dest: Path, recorded: tuple[str, ...] = ()) -> list
     return lines
 
 
+OVER_PREDICTED = 5.0
+"""A task whose two-stage return the plain model predicts this much above the real one."""
+RETURN_ERROR_FIGURE = "two_stage_return_error.png"
+
+
+def return_error_panel(study: str, task: str, rows: list[tuple[int, dict]]):
+    """``(title, {seed label: (real, predicted)})`` of iteration 1 (the plain model and the
+    two-stage policy) over the seeds that recorded it; ``None`` if none did."""
+    series = {
+        f"seed {seed}": (error["real_return"], error["predicted_return"])
+        for seed, r in rows
+        if (error := r.get("iterations", {}).get("1", {}).get("return_error"))
+    }
+    if not series:
+        return None
+    gaps = [p - q for real, pred in series.values() for q, p in zip(real, pred, strict=True)]
+    over = sum(gap > OVER_PREDICTED for gap in gaps)
+    mae = sum(abs(gap) for gap in gaps) / len(gaps)
+    name = {DEFAULT: "preset=default", "paper": "preset=paper"}.get(study, study)
+    title = f"{name}, {task}: MAE {mae:.2f}\n{over} of {len(gaps)} over-predicted by > 5"
+    return title, series
+
+
+def return_error_figure(results: Path, dest: Path) -> list[str]:
+    """The plain model's predicted against real return of the two-stage policy per offline
+    task (``iterations/1/return_error`` of ``results/<study>/<task>/joint_seed<k>.json``), one
+    row of panels per task and one panel per study, as ``dest/two_stage_return_error.png``;
+    its line for the figure list (none without such records)."""
+    studies = (DEFAULT, "paper", *_regimes(results))
+    rows = []
+    for task in TASKS:
+        panels = [
+            return_error_panel(s, task, _recorded(results / s, task, "joint")) for s in studies
+        ]
+        if panels := [panel for panel in panels if panel is not None]:
+            rows.append(panels)
+    if not rows:
+        return []
+    plot_return_error_grid(rows, dest / RETURN_ERROR_FIGURE)
+    return [
+        f"- [{RETURN_ERROR_FIGURE}](figures/{RETURN_ERROR_FIGURE}) (joint, every study and task"
+        " with the record: the plain model's predicted against real return of the two-stage"
+        " policy per offline task, one colour per seed)"
+    ]
+
+
 def write_section(doc: Path, lines: list[str]) -> None:
     """Replaces the generated section of ``doc`` (appends one if the markers are absent)."""
     text = doc.read_text() if doc.exists() else "# Results\n"
@@ -529,6 +579,7 @@ def main(argv: list[str] | None = None) -> None:
     lines += policy_evaluation(args.results)
     recorded = tuple(_regimes(args.results))
     lines += copy_figures(args.runs, args.doc.parent / "figures", recorded)
+    lines += return_error_figure(args.results, args.doc.parent / "figures")
     write_section(args.doc, lines)
     print("\n".join(lines))
 

@@ -362,6 +362,7 @@ def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
     assert not (run_dir / "offline_data").exists()  # the dataset came from data.path
     figures = {p.name for p in (run_dir / "figures").iterdir()}
     assert {"it1_vae_mu_vs_params.png", "it2_evaluation_trajectories.png"} <= figures
+    assert {"it1_evaluation_return_error.png", "it2_evaluation_return_error.png"} <= figures
 
     run_id = (run_dir / "wandb" / "run_id").read_text().strip()
     logs = sorted((run_dir / "wandb").glob("offline-run-*/run-*.wandb"))

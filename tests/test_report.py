@@ -366,3 +366,38 @@ def test_a_run_that_returned_the_two_stage_policy_is_a_tie_whatever_its_stderr(r
     per_seed = lines[lines.index("Per seed:") :]
     verdicts = [line.split(" | ")[5] for line in per_seed if line.startswith("| pendulum | ")]
     assert verdicts == ["tie (same policy)", "tie (same policy)", "joint better"]
+
+
+def _with_return_error(result: dict, real: list[float], predicted: list[float]) -> dict:
+    error = {"real_return": real, "predicted_return": predicted}
+    result["iterations"]["1"]["return_error"] = error
+    return result
+
+
+def test_the_two_stage_model_error_figure_has_a_panel_per_study_with_the_record(report, tmp_path):
+    results, figures = tmp_path / "res", tmp_path / "figures"
+    shifted = _with_return_error(_run(-70.0, -60.0, 10.0), [-70.0, -75.0], [-60.0, -74.0])
+    for study, seed, result in (
+        ("default", 0, _with_return_error(_run(-10.0, -9.0, 1.0), [-10.0, -11.0], [-10.5, -11.0])),
+        ("default", 1, _run(-10.0, -9.0, 1.0)),  # recorded before the model error was
+        ("shift_x", 2, shifted),
+        ("paper", 0, _run(-50.0, -12.0, 38.0)),  # no record: no panel
+    ):
+        (results / study / "pendulum").mkdir(parents=True, exist_ok=True)
+        path = results / study / "pendulum" / f"joint_seed{seed}.json"
+        path.write_text(json.dumps(result))
+    panels = [
+        report.return_error_panel(s, "pendulum", report._recorded(results / s, "pendulum", "joint"))
+        for s in ("default", "paper", "shift_x")
+    ]
+    assert panels[1] is None
+    (default_title, default_series), (shift_title, shift_series) = panels[0], panels[2]
+    assert list(default_series) == ["seed 0"] and list(shift_series) == ["seed 2"]
+    assert default_title.startswith("preset=default, pendulum: MAE 0.25")
+    assert "0 of 2 over-predicted" in default_title
+    assert "MAE 5.50" in shift_title and "1 of 2 over-predicted" in shift_title
+    lines = report.return_error_figure(results, figures)
+    assert (figures / report.RETURN_ERROR_FIGURE).stat().st_size > 0
+    assert len(lines) == 1 and report.RETURN_ERROR_FIGURE in lines[0]
+    assert report.return_error_figure(tmp_path / "empty", tmp_path / "none") == []
+    assert not (tmp_path / "none").exists()

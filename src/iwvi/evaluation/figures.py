@@ -5,7 +5,9 @@ Every function returns the saved path; matplotlib runs with the Agg backend (no 
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -19,6 +21,7 @@ __all__ = [
     "plot_fit_curves",
     "plot_offline_log_ratio",
     "plot_return_error",
+    "plot_return_error_grid",
     "plot_trajectories",
 ]
 
@@ -166,20 +169,60 @@ def plot_trajectories(
     return _save(fig, path)
 
 
+def _return_error_axes(ax, series: Mapping[str, tuple[Any, Any]], title: str) -> None:
+    """Predicted against real return, one dot per task and one colour per series, with the
+    diagonal (no model error) through the range of all of them."""
+    pairs = [(torch.as_tensor(r).cpu(), torch.as_tensor(p).cpu()) for r, p in series.values()]
+    for label, (real, predicted) in zip(series, pairs, strict=True):
+        ax.scatter(real, predicted, s=10, alpha=0.7, label=label or None)
+    values = torch.cat([torch.cat(pair) for pair in pairs])
+    low, high = float(values.min()), float(values.max())
+    ax.plot([low, high], [low, high], color="grey", lw=0.8)
+    ax.set_xlabel("real return")
+    ax.set_ylabel("predicted return")
+    ax.set_title(title, fontsize=9)
+    if len(series) > 1 or any(series):
+        ax.legend(fontsize=7)
+
+
 def plot_return_error(
     real: torch.Tensor, predicted: torch.Tensor, path: str | Path, title: str = ""
 ) -> Path:
     """Predicted against real return per task (one dot each), with the diagonal: a policy's
     model error where it goes (:func:`~iwvi.evaluation.prediction.planned_return_error`)."""
-    real, predicted = torch.as_tensor(real).cpu(), torch.as_tensor(predicted).cpu()
     fig, ax = plt.subplots(figsize=(3.8, 3.6))
-    ax.scatter(real, predicted, s=10)
-    low = float(torch.minimum(real.min(), predicted.min()))
-    high = float(torch.maximum(real.max(), predicted.max()))
-    ax.plot([low, high], [low, high], color="grey", lw=0.8)
-    ax.set_xlabel("real return")
-    ax.set_ylabel("predicted return")
-    ax.set_title(title, fontsize=9)
+    _return_error_axes(ax, {"": (real, predicted)}, title)
+    return _save(fig, path)
+
+
+def plot_return_error_grid(
+    rows: Sequence[Sequence[tuple[str, Mapping[str, tuple[Any, Any]]]]], path: str | Path
+) -> Path:
+    """Several :func:`plot_return_error` panels, one row of panels per sequence in ``rows``;
+    each panel is ``(title, {label: (real, predicted)})``, one colour per label (a seed).
+
+    Example:
+        >>> import tempfile
+        >>> panel = ("pendulum", {"seed 0": ([-10.0, -12.0], [-9.0, -2.0])})
+        >>> with tempfile.TemporaryDirectory() as tmp:
+        ...     plot_return_error_grid([[panel, panel]], Path(tmp) / "e.png").name
+        'e.png'
+    """
+    if not rows or not all(rows):
+        raise ValueError("rows: expected at least one row, each with at least one panel")
+    cols = max(len(row) for row in rows)
+    fig, axes = plt.subplots(
+        len(rows),
+        cols,
+        figsize=(3.8 * cols, 3.6 * len(rows)),
+        squeeze=False,
+        layout="constrained",
+    )
+    for row_axes, row in zip(axes, rows, strict=True):
+        for ax, (title, series) in zip(row_axes, row, strict=False):
+            _return_error_axes(ax, series, title)
+        for ax in row_axes[len(row) :]:
+            ax.axis("off")
     return _save(fig, path)
 
 
