@@ -21,6 +21,7 @@ as ``docs/figures/two_stage_return_error.png`` and rewrites docs/results.md betw
 
     python recipes/report.py                # from ./runs
     python recipes/report.py --runs /elsewhere/runs
+    python recipes/report.py --runs runs /other/checkout/runs    # runs in several folders
 """
 
 from __future__ import annotations
@@ -488,17 +489,24 @@ def policy_evaluation(results: Path) -> list[str]:
     return lines
 
 
-def copy_figures(runs: Path, dest: Path, recorded: tuple[str, ...] = ()) -> list[str]:
-    """Copies each paper figure from the lowest-numbered finished seed that has it (a run
-    still going has figures of its first phases but no ``results.json``); the figures of the
-    regimes in ``recorded`` (studies whose runs live in another runs folder) stay listed."""
+def copy_figures(runs: list[Path], dest: Path, recorded: tuple[str, ...] = ()) -> list[str]:
+    """Copies each paper figure from the lowest-numbered finished seed that has it, over all
+    the runs folders in ``runs`` (a run still going has figures of its first phases but no
+    ``results.json``); the figures of the regimes in ``recorded`` (studies whose runs live in
+    another runs folder) stay listed."""
     lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
-    regimes = sorted({*_regimes(runs / "joint"), *_regimes(runs / PE), *recorded})
-    for (kind, task, name), target in figures_of(("paper", *regimes)).items():
+    found_regimes = {r for root in runs for kind in ("joint", PE) for r in _regimes(root / kind)}
+    for (kind, task, name), target in figures_of(
+        ("paper", *sorted({*found_regimes, *recorded}))
+    ).items():
         # the lowest finished seed (with a results.json) that has the figure
-        seeds = [(s, p) for s, p in _seed_dirs(runs / kind / task) if (p / "results.json").exists()]
-        found = [(s, p / "figures" / name) for s, p in seeds if (p / "figures" / name).exists()]
+        found = sorted(
+            (seed, path / "figures" / name)
+            for root in runs
+            for seed, path in _seed_dirs(root / kind / task)
+            if (path / "results.json").exists() and (path / "figures" / name).exists()
+        )
         if found:
             seed, source = found[0]
             shutil.copyfile(source, dest / target)
@@ -568,13 +576,17 @@ def write_section(doc: Path, lines: list[str]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=Path, default=REPO / "runs")
+    parser.add_argument(
+        "--runs", type=Path, nargs="+", default=[REPO / "runs"], help="one or more runs folders"
+    )
     parser.add_argument("--results", type=Path, default=REPO / "results")
     parser.add_argument("--doc", type=Path, default=REPO / "docs" / "results.md")
     args = parser.parse_args(argv)
-    if not args.runs.is_dir():
-        raise SystemExit(f"--runs {args.runs}: not a directory")
-    collect(args.runs, args.results)
+    for runs in args.runs:
+        if not runs.is_dir():
+            raise SystemExit(f"--runs {runs}: not a directory")
+    for runs in args.runs:
+        collect(runs, args.results)
     lines = joint_studies(args.results)
     lines += policy_evaluation(args.results)
     recorded = tuple(_regimes(args.results))

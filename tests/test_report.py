@@ -104,7 +104,7 @@ def test_figures_come_from_the_lowest_finished_seed_that_has_them(report, tmp_pa
     running.mkdir(parents=True)
     for name in ("it1_evaluation_trajectories.png", "it2_evaluation_trajectories.png"):
         (running / name).write_bytes(b"seed 0")
-    lines = report.copy_figures(runs, figures)
+    lines = report.copy_figures([runs], figures)
     assert (figures / "fig7_joint_trajectories.png").read_bytes() == b"seed 2"
     assert any("fig7_joint_trajectories.png" in line and "seed 2" in line for line in lines)
     assert not (figures / "fig6_two_stage_trajectories.png").exists()
@@ -117,7 +117,7 @@ def test_each_study_s_figures_get_its_name(report, tmp_path):
         (run_dir / "figures").mkdir(parents=True)
         (run_dir / "figures" / "fig3_log_w.png").write_bytes(study.encode())
         (run_dir / "results.json").write_text("{}")
-    report.copy_figures(runs, figures)
+    report.copy_figures([runs], figures)
     assert (figures / "fig3_log_w_paper.png").read_bytes() == b"paper"
     assert (
         figures / "fig3_log_w_shift_pendulum_down_weak.png"
@@ -130,9 +130,9 @@ def test_a_recorded_regime_s_figures_stay_listed_when_its_runs_are_elsewhere(rep
     (runs / "joint").mkdir(parents=True)
     figures.mkdir()
     (figures / "fig3_log_w_shift_x.png").write_bytes(b"made from another runs folder")
-    listed = "\n".join(report.copy_figures(runs, figures, ("shift_x",)))
+    listed = "\n".join(report.copy_figures([runs], figures, ("shift_x",)))
     assert "fig3_log_w_shift_x.png" in listed and "an earlier report's" in listed
-    assert "fig3_log_w_shift_x.png" not in "\n".join(report.copy_figures(runs, figures))
+    assert "fig3_log_w_shift_x.png" not in "\n".join(report.copy_figures([runs], figures))
 
 
 def _policy_run(mae_standard, mae_iw):
@@ -401,3 +401,25 @@ def test_the_two_stage_model_error_figure_has_a_panel_per_study_with_the_record(
     assert len(lines) == 1 and report.RETURN_ERROR_FIGURE in lines[0]
     assert report.return_error_figure(tmp_path / "empty", tmp_path / "none") == []
     assert not (tmp_path / "none").exists()
+
+
+def test_runs_in_several_folders_are_reported_together(report, tmp_path):
+    first, second = tmp_path / "a" / "runs", tmp_path / "b" / "runs"
+    results, doc, figures = tmp_path / "res", tmp_path / "r.md", tmp_path / "figures"
+    for runs, seed in ((first, 1), (second, 0)):
+        run_dir = runs / "joint" / "paper" / "pendulum" / f"seed{seed}"
+        _write(run_dir, _run(-78.0, -12.0 - seed, 66.0))
+        (run_dir / "figures").mkdir()
+        (run_dir / "figures" / "it2_evaluation_trajectories.png").write_bytes(f"{seed}".encode())
+    report.main(["--runs", str(first), str(second), "--results", str(results), "--doc", str(doc)])
+    assert {p.name for p in (results / "paper" / "pendulum").iterdir()} == {
+        "joint_seed0.json",
+        "joint_seed1.json",
+    }
+    assert "| pendulum | 2 |" in "\n".join(_section(doc.read_text(), "### Table 1, preset=paper"))
+    # the figure comes from the lowest finished seed over both folders, whichever is first
+    (figures / "fig7_joint_trajectories_paper.png").unlink(missing_ok=True)
+    report.copy_figures([first, second], figures)
+    assert (figures / "fig7_joint_trajectories_paper.png").read_bytes() == b"0"
+    with pytest.raises(SystemExit, match="nope"):
+        report.main(["--runs", str(first), str(tmp_path / "nope")])
