@@ -521,7 +521,9 @@ OVER_PREDICTED = 5.0
 RETURN_ERROR_FIGURE = "two_stage_return_error.png"
 
 
-def return_error_panel(study: str, task: str, rows: list[tuple[int, dict]]):
+def return_error_panel(
+    study: str, task: str, rows: list[tuple[int, dict]]
+) -> tuple[str, dict[str, tuple[list[float], list[float]]]] | None:
     """``(title, {seed label: (real, predicted)})`` of iteration 1 (the plain model and the
     two-stage policy) over the seeds that recorded it; ``None`` if none did."""
     series = {
@@ -531,11 +533,15 @@ def return_error_panel(study: str, task: str, rows: list[tuple[int, dict]]):
     }
     if not series:
         return None
-    gaps = [p - q for real, pred in series.values() for q, p in zip(real, pred, strict=True)]
+    gaps = [
+        predicted - real
+        for reals, predictions in series.values()
+        for real, predicted in zip(reals, predictions, strict=True)
+    ]
     over = sum(gap > OVER_PREDICTED for gap in gaps)
     mae = sum(abs(gap) for gap in gaps) / len(gaps)
     name = {DEFAULT: "preset=default", "paper": "preset=paper"}.get(study, study)
-    title = f"{name}, {task}: MAE {mae:.2f}\n{over} of {len(gaps)} over-predicted by > 5"
+    title = f"{name}, {task}: MAE {mae:.2f}\n{over} of {len(gaps)} over-predicted by > {OVER_PREDICTED:g}"
     return title, series
 
 

@@ -181,7 +181,7 @@ def _return_error_axes(ax, series: Mapping[str, tuple[Any, Any]], title: str) ->
     ax.set_xlabel("real return")
     ax.set_ylabel("predicted return")
     ax.set_title(title, fontsize=9)
-    if len(series) > 1 or any(series):
+    if any(series):  # labelled series
         ax.legend(fontsize=7)
 
 
