@@ -325,7 +325,7 @@ def _summary_row(task: str, rows: list[tuple[int, dict]], bound, paper: bool) ->
         oracle_cell = f"{fmt(o_mean, o_se)} ({_seeds(n)})"
         if random_:
             span = o_mean - r_mean
-            gap = f"{(two[0] - r_mean) / span:.2f} / {(joint[0] - r_mean) / span:.2f}"
+            gap = f"{fmt((two[0] - r_mean) / span)} / {fmt((joint[0] - r_mean) / span)}"
     row = (
         f"| {task} | {len(rows)} | {fmt(r_mean)} | {fmt(*two)} | **{fmt(*joint)}** | "
         f"{fmt(*paired, signed=True)} | {' / '.join(map(str, _counts(rows)))} | "

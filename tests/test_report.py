@@ -311,6 +311,23 @@ def test_oracle_is_the_mean_over_its_seeds(report, tmp_path):
     assert report.oracle(results, "paper", "pendulum")[::2] == (-7.0, 1)
 
 
+def test_a_policy_below_random_closes_a_negative_share_with_a_minus_sign(report, tmp_path):
+    runs, results = tmp_path / "runs", tmp_path / "res"
+    _write(runs / "joint" / "cartpole" / "seed0", _run(-70.0, -82.0, -12.0, random=-80.0))
+    (runs / "bounds" / "cartpole" / "seed0").mkdir(parents=True)
+    (runs / "bounds" / "cartpole" / "seed0" / "bounds.json").write_text(
+        '{"oracle": {"mean": -20.0}}'
+    )
+    report.collect(runs, results)
+    row = next(
+        line
+        for line in report.joint_table(results, "default", "### t")
+        if "| cartpole | 1 |" in line
+    )
+    # (-70 + 80) / 60 = 0.17 and (-82 + 80) / 60 = -0.03, written like every other number
+    assert "| 0.17 / −0.03 |" in row
+
+
 def test_model_error_and_mm_step_per_seed_or_a_dash(report, tmp_path):
     old = _run(-10.0, -9.0, 1.0)  # an older result: no return_error, no MM step
     new = _run(-10.0, -9.0, 1.0)
