@@ -489,13 +489,21 @@ def policy_evaluation(results: Path) -> list[str]:
     return lines
 
 
+FIGURE_SOURCES = "sources.json"
+"""In the figures folder: the seed each copied figure came from (``{docs name: seed}``), so
+that a report made from a runs folder without that seed does not replace it."""
+
+
 def copy_figures(runs: list[Path], dest: Path, recorded: tuple[str, ...] = ()) -> list[str]:
     """Copies each paper figure from the lowest-numbered finished seed that has it, over all
     the runs folders in ``runs`` (a run still going has figures of its first phases but no
-    ``results.json``); the figures of the regimes in ``recorded`` (studies whose runs live in
+    ``results.json``), unless an earlier report copied it from a lower seed (``sources.json``
+    in ``dest``); the figures of the regimes in ``recorded`` (studies whose runs live in
     another runs folder) stay listed."""
     lines = ["", "## Figures (generated)", ""]
     dest.mkdir(parents=True, exist_ok=True)
+    sources_file = dest / FIGURE_SOURCES
+    sources = json.loads(sources_file.read_text()) if sources_file.exists() else {}
     found_regimes = {r for root in runs for kind in ("joint", PE) for r in _regimes(root / kind)}
     for (kind, task, name), target in figures_of(
         ("paper", *sorted({*found_regimes, *recorded}))
@@ -507,12 +515,18 @@ def copy_figures(runs: list[Path], dest: Path, recorded: tuple[str, ...] = ()) -
             for seed, path in _seed_dirs(root / kind / task)
             if (path / "results.json").exists() and (path / "figures" / name).exists()
         )
-        if found:
+        earlier = sources.get(target) if (dest / target).exists() else None
+        if found and (earlier is None or found[0][0] <= earlier):
             seed, source = found[0]
             shutil.copyfile(source, dest / target)
+            sources[target] = seed
             lines.append(f"- [{target}](figures/{target}) ({kind}, {task}, seed {seed}: `{name}`)")
         elif (dest / target).exists():
-            lines.append(f"- [{target}](figures/{target}) ({kind}, {task}: an earlier report's)")
+            seed = "" if earlier is None else f", seed {earlier}"
+            lines.append(
+                f"- [{target}](figures/{target}) ({kind}, {task}{seed}: an earlier report's)"
+            )
+    sources_file.write_text(json.dumps(dict(sorted(sources.items())), indent=1) + "\n")
     return lines
 
 

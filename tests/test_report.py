@@ -110,6 +110,25 @@ def test_figures_come_from_the_lowest_finished_seed_that_has_them(report, tmp_pa
     assert not (figures / "fig6_two_stage_trajectories.png").exists()
 
 
+def test_a_later_report_from_higher_seeds_keeps_a_figure_copied_from_a_lower_one(report, tmp_path):
+    figures = tmp_path / "figures"
+
+    def runs_with(seed):
+        runs = tmp_path / f"runs{seed}"
+        run_dir = runs / "joint" / "pendulum" / f"seed{seed}"
+        (run_dir / "figures").mkdir(parents=True)
+        (run_dir / "figures" / "it2_evaluation_trajectories.png").write_bytes(f"{seed}".encode())
+        (run_dir / "results.json").write_text("{}")
+        return runs
+
+    report.copy_figures([runs_with(1)], figures)
+    lines = report.copy_figures([runs_with(3)], figures)  # its runs folder lacks seed 1
+    assert (figures / "fig7_joint_trajectories.png").read_bytes() == b"1"
+    assert any("fig7_joint_trajectories.png" in line and "seed 1" in line for line in lines)
+    report.copy_figures([runs_with(0)], figures)  # a lower seed replaces it
+    assert (figures / "fig7_joint_trajectories.png").read_bytes() == b"0"
+
+
 def test_each_study_s_figures_get_its_name(report, tmp_path):
     runs, figures = tmp_path / "runs", tmp_path / "figures"
     for study in ("paper", "shift_pendulum_down_weak"):
