@@ -522,9 +522,9 @@ def copy_figures(runs: list[Path], dest: Path, recorded: tuple[str, ...] = ()) -
             sources[target] = seed
             lines.append(f"- [{target}](figures/{target}) ({kind}, {task}, seed {seed}: `{name}`)")
         elif (dest / target).exists():
-            seed = "" if earlier is None else f", seed {earlier}"
+            from_seed = "" if earlier is None else f", seed {earlier}"
             lines.append(
-                f"- [{target}](figures/{target}) ({kind}, {task}{seed}: an earlier report's)"
+                f"- [{target}](figures/{target}) ({kind}, {task}{from_seed}: an earlier report's)"
             )
     sources_file.write_text(json.dumps(dict(sorted(sources.items())), indent=1) + "\n")
     return lines
