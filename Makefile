@@ -1,5 +1,6 @@
 # iwvi developer entry points. `make run` and `make test` work on a fresh machine:
-# they create .venv, install torch 2.13.0 (CPU) first, then the package with its extras.
+# they create .venv, install torch 2.13.0 (CPU) first, then the package with its extras
+# (dev, wandb, and mujoco for the MuJoCo families).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -15,7 +16,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[dev,wandb]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,wandb,mujoco]"
 	touch $(STAMP)
 
 $(DOCS_STAMP): $(STAMP)

@@ -33,6 +33,7 @@ SUITES = {
     "fit": ("benchmarks.bench_fit", [], ["--epochs", "2"]),
     "eval": ("benchmarks.bench_eval", [], ["--loop-tasks", "2"]),
     "real_env": ("benchmarks.bench_real_env", [], []),
+    "mujoco": ("benchmarks.bench_mujoco", [], ["--batch", "16"]),
     "belief": ("benchmarks.bench_belief", [], None),
     "joint": ("benchmarks.bench_joint", [], []),
     "vamp_prior": (

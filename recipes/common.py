@@ -34,5 +34,17 @@ def print_summary(results: dict, run_dir: Path) -> None:
         if k in results
     }
     summary["bounds"] = {k: v["mean"] for k, v in results.get("bounds", {}).items()}
+    iterations = results.get("iterations", {})
+    if len(iterations) > 2 or "stopped" in results:  # K > 2: each iteration's return and MM step
+        summary["iterations"] = {
+            k: {
+                "return": it["eval"]["mean"],
+                "mm": None if "mm" not in it else ("new" if it["mm"]["accepted"] else "kept"),
+            }
+            for k, it in iterations.items()
+            if "eval" in it
+        }
+    if "stopped" in results:
+        summary["stopped"] = results["stopped"]
     print(json.dumps(summary, indent=2))
     print(f"results: {run_dir / 'results.json'}")

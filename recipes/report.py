@@ -86,7 +86,7 @@ SUMMARY_COLUMNS = (
 )
 SEED_COLUMNS = (
     *("task", "seed", "two-stage", "joint", "paired", "verdict", "model return MAE it1 / it2"),
-    *("model return bias it1 / it2", "MM kept new policy", "κ̃ it1 / it2"),
+    *("model return bias it1 / it2", "MM step: model + policy = iteration", "κ̃ it1 / it2"),
     *("wall / thread time (min)", "CPU"),
 )
 POLICY_COLUMNS = (
@@ -101,7 +101,10 @@ TABLE1_LEGEND = [
     "tie (same policy) where joint returned the two-stage policy),",
     "then mean ± s.e. of the per-seed means. Oracle: mean ± s.e. over its seeds. Gap closed:",
     "(return − random) / (oracle − random). Model return MAE / bias: predicted − real return of the",
-    "iteration's policy over the offline tasks. MM kept new policy: the MM step's test. Wall /",
+    "iteration's policy over the offline tasks. MM step: J(previous; new model) − J(previous;",
+    "previous model) + J(new; new model) − J(previous; new model) = the whole iteration, then",
+    "what was kept (new: the new agent; same policy: the phase returned its warm start; kept:",
+    "the previous agent; policy: an older run that recorded only the policy step). Wall /",
     "thread time: the phases' sum (thread time leaves out pauses; resumed: a phase resumed from",
     "a checkpoint inside it counts only its last part). CPU: what the phases ran on. —: absent.",
 ]
@@ -163,6 +166,32 @@ def kept_previous_policy(result: dict) -> bool:
     last = its[max(its, key=int)]
     kept = last.get("objective", {}).get("kept", {})
     return last.get("mm", {}).get("accepted") is False or kept.get("transitions") == 0
+
+
+def mm_cell(iteration: dict) -> str:
+    """An MM step's halves and decision (``iteration`` is ``results["iterations"][k]``).
+
+    Example:
+        >>> mm = {"model_step": -1.09, "policy_step": 0.98, "iteration_step": -0.12,
+        ...       "accepted": False}
+        >>> mm_cell({"mm": mm})
+        '−1.09 + 0.98 = −0.12: kept'
+        >>> mm_cell({"mm": {"difference": 0.0, "accepted": True},
+        ...          "objective": {"kept": {"transitions": 0}}})
+        'policy +0.00: new model, same policy'
+    """
+    mm = iteration["mm"]
+    if mm["accepted"]:
+        same = iteration.get("objective", {}).get("kept", {}).get("transitions") == 0
+        decision = "new model, same policy" if same else "new"
+    else:
+        decision = "kept"
+    if "model_step" in mm:
+        steps = (mm[k] for k in ("model_step", "policy_step", "iteration_step"))
+        return "{} + {} = {}: ".format(*map(fmt, steps)) + decision
+    if "difference" in mm:
+        return f"policy {fmt(mm['difference'], signed=True)}: {decision}"
+    return decision
 
 
 def seed_verdict(result: dict) -> str:
@@ -294,7 +323,7 @@ def _seed_row(task: str, seed: int, r: dict) -> str:
     mae = _per_iteration(its, "return_error/return_mae", fmt)
     bias = _per_iteration(its, "return_error/return_bias", lambda v: fmt(v, signed=True))
     kappas = " / ".join(f"{its[k]['kappa']:.2e}" for k in ("1", "2") if k in its)
-    mm = _per_iteration(its, "mm/accepted", lambda v: "yes" if v else "no", skip_first=True)
+    mm = "; ".join(mm_cell(its[k]) for k in sorted(its, key=int)[1:] if "mm" in its[k]) or "—"
     return (
         f"| {task} | {seed} | {fmt(r['two_stage_return'])} | {fmt(r['joint_return'])} | "
         f"{fmt(p['mean'], p['stderr'], signed=True)} | {seed_verdict(r)} | "
@@ -375,7 +404,63 @@ def joint_table(
         lines.append(_summary_row(task, rows, oracle(results, study, task), paper))
         verdicts.append(f"- {verdict_line(task, rows)}")
         per_seed += [_seed_row(task, seed, r) for seed, r in rows]
-    return lines + verdicts + per_seed
+    iterations = iteration_table(results, study, found)
+    return lines + verdicts + per_seed + iterations
+
+
+ITERATION_COLUMNS = (
+    *("task", "seed", "iteration", "real return", "paired − two-stage", "gap closed"),
+    *("MM step: model + policy = iteration", "model return MAE", "minutes"),
+)
+
+
+def iteration_minutes(result: dict, k: str) -> float:
+    """Wall minutes of the phases of outer iteration ``k`` (``it<k>/...``)."""
+    phases = result.get("phases", {})
+    return sum(v.get("seconds", 0.0) for n, v in phases.items() if n.startswith(f"it{k}/")) / 60
+
+
+def iteration_table(
+    results: Path, study: str, found: dict[str, list[tuple[int, dict]]]
+) -> list[str]:
+    """One row per evaluated outer iteration of the runs that planned more than two (none
+    without such runs): its real return, paired difference to two-stage and gap closed,
+    its MM step and model return error, and what the iteration cost."""
+    long = {
+        task: [(seed, r) for seed, r in rows if len(r["iterations"]) > 2 or "stopped" in r]
+        for task, rows in found.items()
+    }
+    if not any(long.values()):
+        return []
+    lines = ["", "Per outer iteration (runs with `joint.outer_iterations` > 2):", ""]
+    lines += _header(ITERATION_COLUMNS)
+    for task, rows in long.items():
+        bound = oracle(results, study, task)
+        for seed, r in rows:
+            random_ = r.get("bounds", {}).get("random", {}).get("mean")
+            for k in sorted(r["iterations"], key=int):
+                it = r["iterations"][k]
+                if "eval" not in it:
+                    continue
+                real = it["eval"]["mean"]
+                paired = it.get("paired_difference")
+                gap = "—"
+                if bound is not None and random_ is not None:
+                    gap = fmt((real - random_) / (bound[0] - random_))
+                error = it.get("return_error", {}).get("return_mae")
+                lines.append(
+                    f"| {task} | {seed} | {k} | {fmt(real)} | "
+                    f"{'—' if paired is None else fmt(paired['mean'], paired['stderr'], True)} | "
+                    f"{gap} | {mm_cell(it) if 'mm' in it else '—'} | "
+                    f"{'—' if error is None else fmt(error)} | {iteration_minutes(r, k):.1f} |"
+                )
+            if "stopped" in r:
+                lines.append(
+                    f"| {task} | {seed} | stop | joint.stop=kept after iteration "
+                    f"{r['stopped']['after_iteration']} of {r['stopped']['planned_iterations']}"
+                    " |" + " |" * (len(ITERATION_COLUMNS) - 4)
+                )
+    return lines
 
 
 def joint_studies(results: Path) -> list[str]:

@@ -60,6 +60,7 @@ CONFIG_DIR = str(REPO / "recipes" / "config")
 TIMING_KEYS = {
     *("seconds", "cpu_seconds", "fit_seconds", "total_seconds", "total_cpu_seconds"),
     "peak_rss_mb",
+    "provenance",  # when, where and from which command each start ran
 }
 
 

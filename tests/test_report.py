@@ -365,11 +365,11 @@ def test_model_error_and_mm_step_per_seed_or_a_dash(report, tmp_path):
         for line in report.joint_table(tmp_path, "", "### t")
         if line.startswith("| cartpole | ")
     ][1:]
-    # columns 6, 7, 8: MAE it1 / it2, bias it1 / it2, MM kept new policy
+    # columns 6, 7, 8: MAE it1 / it2, bias it1 / it2, the MM step
     assert [row[6:9] for row in rows] == [
         ["—", "—", "—"],
-        ["3.25 / 1.50", "−2.50 / +0.75", "no"],
-        ["— / 1.00", "— / +0.50", "yes"],
+        ["3.25 / 1.50", "−2.50 / +0.75", "kept"],
+        ["— / 1.00", "— / +0.50", "new"],
     ]
 
 
@@ -459,3 +459,40 @@ def test_runs_in_several_folders_are_reported_together(report, tmp_path):
     assert (figures / "fig7_joint_trajectories_paper.png").read_bytes() == b"0"
     with pytest.raises(SystemExit, match="nope"):
         report.main(["--runs", str(first), str(tmp_path / "nope")])
+
+
+def test_runs_of_more_than_two_iterations_get_a_row_per_iteration(report, tmp_path):
+    results = tmp_path / "res"
+    run = _run(-70.0, -50.0, 20.0, random=-80.0)
+    run["iterations"] = {
+        k: {"eval": {"mean": mean}, "kappa": 1e-4} for k, mean in (("1", -70.0), ("2", -50.0))
+    }
+    run["iterations"]["2"]["paired_difference"] = {"mean": 20.0, "stderr": 1.0}
+    steps = {"model_step": -2.0, "policy_step": 22.0, "iteration_step": 20.0, "accepted": True}
+    run["iterations"]["2"]["mm"] = steps
+    run["iterations"]["3"] = {"mm": {**steps, "iteration_step": -1.0, "accepted": False}}
+    run["iterations"]["3"]["eval"] = {"mean": -50.0}
+    run["iterations"]["3"]["paired_difference"] = {"mean": 20.0, "stderr": 1.0}
+    run["stopped"] = {"after_iteration": 3, "planned_iterations": 5}
+    run["phases"] = {"it3/planning": {"seconds": 600.0}, "it3/evaluation": {"seconds": 60.0}}
+    two_iterations = _run(-70.0, -60.0, 10.0)  # a K = 2 run: no rows of its own
+    for seed, result in enumerate([run, two_iterations]):
+        path = results / "shift_x" / "cartpole" / f"joint_seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(result))
+    (results / "cartpole").mkdir()
+    (results / "cartpole" / "bounds_seed0.json").write_text(json.dumps({"oracle": {"mean": -20.0}}))
+    lines = report.joint_table(results, "shift_x", "### t", tasks=("cartpole",))
+    rows = lines[lines.index("Per outer iteration (runs with `joint.outer_iterations` > 2):") :]
+    cells = [line.split(" | ") for line in rows if line.startswith("| cartpole | ")]
+    assert [c[2] for c in cells] == ["1", "2", "3", "stop"]  # seed 1 (K = 2) has no rows
+    # iteration 3 kept the previous agent: the same return, gap (−50 + 80) / 60 = 0.50
+    assert cells[2][3:9] == [
+        "−50.00",
+        "+20.00 ± 1.00",
+        "0.50",
+        "−2.00 + 22.00 = −1.00: kept",
+        "—",
+        "11.0 |",
+    ]
+    assert "after iteration 3 of 5" in cells[3][3]

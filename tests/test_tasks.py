@@ -171,7 +171,10 @@ def test_fixed_params_are_validated():
         TaskFamilyEnv(ViscousPendulum(), batch_size=[4], params=torch.zeros(3, 1))
 
 
-@pytest.mark.parametrize("env_id", sorted(GYM_IDS))
+UPRIGHT_IDS = sorted(i for i, name in GYM_IDS.items() if name in ("pendulum", "cartpole"))
+
+
+@pytest.mark.parametrize("env_id", UPRIGHT_IDS)  # HalfCheetah: tests/test_mujoco.py
 def test_gymnasium_env_checker(env_id):
     env = gym.make(env_id)
     check_env(env.unwrapped, skip_render_check=True)

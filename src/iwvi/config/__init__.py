@@ -17,6 +17,8 @@ from iwvi.config.model import AGGREGATIONS, ModelConfig
 from iwvi.config.run import PRESETS, PolicyEvaluationRunConfig, RunConfig, eval_kwargs, task_family
 from iwvi.config.sac import WARM_START_MODES, SACConfig
 from iwvi.config.sections import (
+    JOINT_STOPS,
+    MM_TESTS,
     BeliefConfig,
     BoundsConfig,
     DataConfig,
@@ -32,6 +34,8 @@ from iwvi.config.sections import (
 __all__ = [
     "AGGREGATIONS",
     "FIT_KEEP",
+    "JOINT_STOPS",
+    "MM_TESTS",
     "PRESETS",
     "VAMP_FIT",
     "WARM_START_MODES",

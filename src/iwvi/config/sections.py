@@ -12,6 +12,8 @@ from iwvi.utils.checks import check_field
 from iwvi.utils.checks import require as _require
 
 __all__ = [
+    "JOINT_STOPS",
+    "MM_TESTS",
     "BeliefConfig",
     "BoundsConfig",
     "DataConfig",
@@ -23,6 +25,12 @@ __all__ = [
     "PredictionConfig",
     "RatioConfig",
 ]
+
+JOINT_STOPS = ("kept", "never")
+"""``joint.stop``: when Algorithm 2 ends before ``outer_iterations``."""
+
+MM_TESTS = ("iteration", "policy")
+"""``objective.mm_test``: what the MM step between outer iterations compares."""
 
 
 @dataclass
@@ -204,9 +212,13 @@ class JointConfig:
     iteration's κ̃ uses weights of the model it penalises (the authors' code)"""
     iw_vae_keep: str | None = None
     """best or last: which epoch the importance-weighted VAE fits keep (None: vae_fit.keep)"""
+    stop: str = "kept"
+    """``"kept"``: end the loop after an outer iteration whose MM step kept the previous agent
+    (the next would start from the same agent); ``"never"``: run all ``outer_iterations``"""
 
     def __post_init__(self) -> None:
         check_field(self, "outer_iterations", self.outer_iterations >= 1, ">= 1")
+        check_field(self, "stop", self.stop in JOINT_STOPS, f"one of {JOINT_STOPS}")
         keeps = (None, "best", "last")
         check_field(self, "iw_vae_keep", self.iw_vae_keep in keeps, f"one of {keeps}")
         check_field(self, "iw_iterations", self.iw_iterations >= 1, ">= 1")
@@ -216,13 +228,15 @@ class JointConfig:
 
 @dataclass
 class ObjectiveConfig:
-    """The unified objective J and the monotone MM loop (SPEC §9).
+    """The unified objective J and the monotone MM loop (docs/concepts.md, "The MM loop").
 
     J(π; model) is the penalised discounted return in the simulation BAMDP, from the belief
     prior, over ``episodes`` episodes stratified over the tasks, on common random numbers.
-    The planner keeps its best checked iterate by J (``sac.check_every``); between outer
-    iterations the new policy replaces the previous one only if
-    ``J(new; new model) ≥ J(previous; new model) − SE`` of their paired difference.
+    The planner keeps its best checked iterate by J (``sac.check_every``). Between outer
+    iterations, with ``mm_test="iteration"``, the new agent (policy and model) replaces the
+    previous one only if ``J(new; new model) ≥ J(previous; previous model) − SE`` of their
+    paired difference, so the bound never falls over a whole iteration; otherwise the
+    previous agent is restored, its policy and the model its belief runs on.
     """
 
     episodes: int = 200
@@ -230,10 +244,15 @@ class ObjectiveConfig:
     seed: int = 424242
     """common-random-number seed of every estimate, offset by the run's seed"""
     accept_if_not_worse: bool = True
-    """the MM step between iterations (off: the new policy always replaces the previous)"""
+    """the MM step between iterations (off: the new agent always replaces the previous)"""
+    mm_test: str = "iteration"
+    """``"iteration"``: the new agent against the previous agent in its own model (the whole
+    iteration); ``"policy"``: the new policy against the previous one, both in the new model
+    (the policy half only; the model step is always taken)"""
 
     def __post_init__(self) -> None:
         check_field(self, "episodes", self.episodes >= 2, ">= 2")
+        check_field(self, "mm_test", self.mm_test in MM_TESTS, f"one of {MM_TESTS}")
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """Single-task gymnasium environments over the batched task families, registered by id.
 
-``gymnasium.make("iwvi/ViscousPendulum-v0")`` and ``gymnasium.make("iwvi/CartpoleSwingUp-v0")``
-give ordinary gymnasium envs (float32 observations, a ``Box`` action space, truncation at the
+``gymnasium.make("iwvi/ViscousPendulum-v0")``, ``gymnasium.make("iwvi/CartpoleSwingUp-v0")`` and
+``gymnasium.make("iwvi/HalfCheetahMassDamping-v0")`` (with the ``mujoco`` extra) give ordinary
+gymnasium envs (float32 observations, a ``Box`` action space, truncation at the
 horizon). Each reset draws new task parameters, reported in ``info["task_params"]``.
 """
 
@@ -18,7 +19,11 @@ from iwvi.tasks.registry import make_family
 
 __all__ = ["GYM_IDS", "TaskFamilyGymEnv", "register_gym_envs"]
 
-GYM_IDS = {"iwvi/ViscousPendulum-v0": "pendulum", "iwvi/CartpoleSwingUp-v0": "cartpole"}
+GYM_IDS = {
+    "iwvi/ViscousPendulum-v0": "pendulum",
+    "iwvi/CartpoleSwingUp-v0": "cartpole",
+    "iwvi/HalfCheetahMassDamping-v0": "halfcheetah",  # needs the mujoco extra
+}
 
 
 class TaskFamilyGymEnv(gym.Env):

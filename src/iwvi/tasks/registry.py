@@ -27,6 +27,11 @@ _FAMILIES: dict[str, type[TaskFamily]] = {
     "cartpole": CartpoleSwingUp,
 }
 
+_OPTIONAL: dict[str, tuple[str, str]] = {
+    "halfcheetah": ("iwvi.tasks.mujoco:HalfCheetahMassDamping", "mujoco"),
+}
+"""Families that need an optional dependency: name → (import path, extra); imported on use."""
+
 # Settings of the authors' code where it departs from the paper's appendix (SPEC §1).
 _VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "pendulum": {"paper": {}, "ref": {}},
@@ -60,7 +65,7 @@ def available_families() -> list[str]:
         >>> {"cartpole", "pendulum"} <= set(available_families())
         True
     """
-    return sorted(set(_FAMILIES) | set(entry_point_families()))
+    return sorted(set(_FAMILIES) | set(_OPTIONAL) | set(entry_point_families()))
 
 
 def family_class(name: str) -> type[TaskFamily]:
@@ -75,6 +80,15 @@ def family_class(name: str) -> type[TaskFamily]:
     """
     if name in _FAMILIES:
         return _FAMILIES[name]
+    if name in _OPTIONAL:
+        path, extra = _OPTIONAL[name]
+        try:
+            return load_family_class(path, available_families())
+        except ModuleNotFoundError as err:
+            raise UnknownFamilyError(
+                f"task={name!r} needs the {extra!r} package ({err}); install it with "
+                f"pip install 'iwvi[{extra}]'"
+            ) from None
     if ":" in name:
         return load_family_class(name, available_families())
     entry_points = entry_point_families()

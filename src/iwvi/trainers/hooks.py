@@ -35,7 +35,12 @@ from iwvi.trainers.phases import Phase
 from iwvi.trainers.state import RunState
 from iwvi.trainers.trainer import Trainer
 
-__all__ = ["register_figure_hooks", "register_hooks_by_path", "register_progress_hooks"]
+__all__ = [
+    "describe_mm_step",
+    "register_figure_hooks",
+    "register_hooks_by_path",
+    "register_progress_hooks",
+]
 
 
 def register_figure_hooks(trainer: Trainer, figures: Path) -> None:
@@ -50,6 +55,8 @@ def register_figure_hooks(trainer: Trainer, figures: Path) -> None:
             logger.log_image(name, path, step=state.completed)
 
     def encoding(state: RunState, phase: Phase) -> None:
+        if "task_params" not in state.data.keys():
+            return  # a dataset without the true parameters: nothing to correlate with
         params = state.data["task_params"][:, 0]  # ground truth, for analysis only
         correlations = {
             f"z{i}_vs_{name}": spearman(state.task_loc[:, i], params[:, j])
@@ -118,13 +125,45 @@ def register_progress_hooks(trainer: Trainer) -> None:
         if phase.hook == "post_evaluation":
             evaluation = state.last_evaluation
             extra = f"  return {evaluation.mean:.2f} ± {evaluation.stderr:.2f}"
+        mm = state.iteration(phase.iteration).get("mm") if phase.hook == "post_planning" else None
+        if mm is not None:
+            extra = "  " + describe_mm_step(mm)
         print(
             f"[{state.completed}/{total}] {phase.name} done in {seconds:.1f}s{extra}",
             file=sys.stderr,
             flush=True,
         )
+        if state.last_iteration == phase.iteration and phase.hook == "post_evaluation":
+            print(
+                f"joint.stop=kept: iteration {phase.iteration} kept the previous agent; "
+                "the loop ends here",
+                file=sys.stderr,
+                flush=True,
+            )
 
     trainer.register_op("on_checkpoint", report)
+
+
+def describe_mm_step(mm: dict) -> str:
+    """One line for an MM step's record (``results["iterations"][k]["mm"]``).
+
+    Example:
+        >>> describe_mm_step({"model_step": -1.1, "model_step_stderr": 0.2, "policy_step": 1.0,
+        ...     "policy_step_stderr": 0.3, "iteration_step": -0.1, "iteration_step_stderr": 0.25,
+        ...     "accepted": True})
+        'MM: model step -1.10 ± 0.20, policy step +1.00 ± 0.30, iteration -0.10 ± 0.25 -> new agent'
+    """
+    parts = [
+        f"{label} {mm[key]:+.2f} ± {mm[key + '_stderr']:.2f}"
+        for key, label in (
+            ("model_step", "model step"),
+            ("policy_step", "policy step"),
+            ("iteration_step", "iteration"),
+        )
+        if key in mm
+    ]
+    decision = "new agent" if mm["accepted"] else "kept the previous agent"
+    return f"MM: {', '.join(parts)} -> {decision}"
 
 
 def register_hooks_by_path(trainer: Trainer, specs: Sequence[str]) -> None:

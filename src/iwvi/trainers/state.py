@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -14,8 +16,24 @@ from iwvi.evaluation.real import EvalResult
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
 from iwvi.models.prior import GaussianMixture
+from iwvi.planning.bookkeeping import clone_state
 
-__all__ = ["BeliefPrior", "RunState"]
+__all__ = ["AGENT_FIELDS", "BeliefPrior", "RunState"]
+
+AGENT_FIELDS = (
+    "policy_state",
+    "model",
+    "penalty",
+    "task_loc",
+    "task_log_var",
+    "prior",
+    "h_min",
+    "kappa",
+    "ratio_weight",
+)
+"""What an *agent* is (:meth:`RunState.agent_state`): the planned policy, the model its belief
+runs on (decoder and β⁰) and what its objective J is measured with (encodings, û, κ̃, h̃_min,
+and the ŵ that κ̃ was computed with)."""
 
 
 @dataclass
@@ -79,6 +97,12 @@ class RunState:
     """the planned policy's networks (and what a warm start needs), written by planning"""
     results: dict[str, Any] = field(default_factory=lambda: {"iterations": {}, "phases": {}})
     """everything that goes to ``results.json``"""
+    kept_agent: dict[str, Any] | None = None
+    """the agent the current outer iteration started from (:meth:`agent_state`, written by
+    each planning phase that keeps its policy): the MM step compares the new agent with it
+    and restores it when the new one lowers the bound"""
+    last_iteration: int | None = None
+    """the last outer iteration this run runs (``joint.stop`` ended the loop); ``None``: all"""
     completed: int = 0
     """how many phases of the run have finished"""
     phase_progress: dict[str, Any] | None = None
@@ -107,9 +131,47 @@ class RunState:
         """The ``results["phases"]`` entry of the phase (or fit) ``name``."""
         return self.results["phases"].setdefault(name, {})
 
+    def agent_state(self) -> dict[str, Any]:
+        """A copy of the current agent (:data:`AGENT_FIELDS`): tensors, numbers and dicts only.
+
+        :meth:`load_agent_state` puts it back, after which the agent acts exactly as it did
+        (same policy, same belief model) and its J is measured in the same model.
+        """
+        return clone_state(
+            {
+                "policy_state": self.policy_state,
+                "model": self.model.state_dict(),
+                "penalty": self.penalty.state_dict(),
+                "task_loc": self.task_loc,
+                "task_log_var": self.task_log_var,
+                **prior_state(self.prior),
+                "h_min": self.h_min,
+                "kappa": self.kappa,
+                "ratio_weight": self.ratio_weight,
+            }
+        )
+
+    def load_agent_state(self, agent: dict[str, Any]) -> None:
+        """Restores an :meth:`agent_state` in place (the models' weights are copied in)."""
+        agent = clone_state(agent)
+        self.model.load_state_dict(agent["model"])
+        self.penalty.load_state_dict(agent["penalty"])
+        self.task_loc, self.task_log_var = agent["task_loc"], agent["task_log_var"]
+        self.prior = prior_from_state(agent)
+        self.h_min, self.kappa = agent["h_min"], agent["kappa"]
+        self.ratio_weight, self.policy_state = agent["ratio_weight"], agent["policy_state"]
+
+    def with_agent(self, agent: dict[str, Any]) -> RunState:
+        """A view of this run with another agent's pieces (copies of the model and û holding
+        ``agent``'s weights; data and results shared), e.g. to measure J in an earlier model."""
+        view = dataclasses.replace(
+            self, model=copy.deepcopy(self.model), penalty=copy.deepcopy(self.penalty)
+        )
+        view.load_agent_state(agent)
+        return view
+
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs (model weights, encodings, results)."""
-        prior = self.prior
         return {
             "completed": self.completed,
             "model": self.model.state_dict(),
@@ -117,15 +179,13 @@ class RunState:
             "ratio": self.ratio.state_dict(),
             "task_loc": self.task_loc,
             "task_log_var": self.task_log_var,
-            "prior_loc": None if prior is None else prior.loc,
-            "prior_log_var": None if prior is None else prior.log_var,
-            "prior_mixture": None
-            if prior is None or prior.mixture is None
-            else prior.mixture.state(),
+            **prior_state(self.prior),
             "h_min": self.h_min,
             "kappa": self.kappa,
             "ratio_weight": self.ratio_weight,
             "policy_state": self.policy_state,
+            "kept_agent": self.kept_agent,
+            "last_iteration": self.last_iteration,
             "phase_progress": self.phase_progress,
             "results": self.results,
         }
@@ -137,15 +197,32 @@ class RunState:
         self.penalty.load_state_dict(state["penalty"])
         self.ratio.load_state_dict(state["ratio"])
         self.task_loc, self.task_log_var = state["task_loc"], state["task_log_var"]
-        self.prior = None
-        if state["prior_loc"] is not None:
-            mixture = state["prior_mixture"]
-            self.prior = BeliefPrior(
-                state["prior_loc"],
-                state["prior_log_var"],
-                None if mixture is None else GaussianMixture(**mixture),
-            )
+        self.prior = prior_from_state(state)
         self.h_min, self.kappa = state["h_min"], state["kappa"]
         self.ratio_weight = state["ratio_weight"]
         self.policy_state, self.results = state["policy_state"], state["results"]
+        # absent from checkpoints written before the whole-iteration MM test
+        self.kept_agent = state.get("kept_agent")
+        self.last_iteration = state.get("last_iteration")
         self.phase_progress = state.get("phase_progress")  # absent before mid-phase resumes
+
+
+def prior_state(prior: BeliefPrior | None) -> dict[str, Any]:
+    """β⁰ as checkpoint entries ``prior_loc``, ``prior_log_var``, ``prior_mixture``."""
+    return {
+        "prior_loc": None if prior is None else prior.loc,
+        "prior_log_var": None if prior is None else prior.log_var,
+        "prior_mixture": None if prior is None or prior.mixture is None else prior.mixture.state(),
+    }
+
+
+def prior_from_state(state: dict[str, Any]) -> BeliefPrior | None:
+    """The β⁰ of :func:`prior_state`'s entries in ``state`` (``None`` if none was fitted)."""
+    if state["prior_loc"] is None:
+        return None
+    mixture = state["prior_mixture"]
+    return BeliefPrior(
+        state["prior_loc"],
+        state["prior_log_var"],
+        None if mixture is None else GaussianMixture(**mixture),
+    )

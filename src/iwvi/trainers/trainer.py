@@ -15,6 +15,7 @@ from iwvi.trainers.checkpoint import ensure_writable_dir, load_checkpoint, save_
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.machine import describe_machine
 from iwvi.trainers.phases import Phase
+from iwvi.trainers.provenance import record_start
 from iwvi.trainers.state import RunState
 
 __all__ = ["HOOK_POINTS", "Trainer", "phase_seed"]
@@ -50,7 +51,10 @@ class Trainer:
         pre_phase ops;  state = phase.run(state, context);  the phase's own hook point
         post_phase ops;  checkpoint (one atomic write);  on_checkpoint ops
 
-    then ``results.json`` and the ``post_train`` ops. Ops are attached with
+    then ``results.json`` and the ``post_train`` ops. Each start that has phases left records
+    where the numbers come from in ``results["provenance"]`` (commit, config, command line,
+    package versions, machine; :mod:`~iwvi.trainers.provenance`). Phases of outer iterations after
+    ``state.last_iteration`` (set when ``joint.stop="kept"`` ends the loop) are skipped. Ops are attached with
     :meth:`register_op`, in the manner of ``torchrl.trainers.Trainer.register_op``; each
     receives the :class:`~iwvi.trainers.RunState` and the :class:`~iwvi.trainers.phases.Phase`.
 
@@ -119,8 +123,10 @@ class Trainer:
         if self.checkpoint_path.exists():
             self.load_state_dict(load_checkpoint(self.checkpoint_path))
         state, seed = self.state, self.context.config.seed
+        if state.completed < len(self.phases):  # commit, config, command, machine
+            record_start(state.results, self.context.config)
         for index, phase in enumerate(self.phases):
-            if index < state.completed:
+            if index < state.completed or self.stopped_before(phase):
                 continue
             torch.manual_seed(phase_seed(seed, index))
             self._call("pre_phase", phase)
@@ -145,6 +151,12 @@ class Trainer:
         self._call("post_train", self.phases[-1])
         return state.results
 
+    def stopped_before(self, phase: Phase) -> bool:
+        """Whether the loop ended before ``phase``: an earlier MM step kept the previous
+        agent and ``joint.stop="kept"`` made its iteration the run's last."""
+        last = self.state.last_iteration
+        return last is not None and phase.iteration > last
+
     def save(self) -> None:
         """Writes :meth:`state_dict` to ``checkpoint.pt`` (one atomic write)."""
         save_checkpoint(self.state_dict(), self.checkpoint_path)
@@ -168,16 +180,26 @@ class Trainer:
         evaluated = sorted(int(k) for k, v in iterations.items() if "eval" in v)
         if 1 in evaluated:
             results["two_stage_return"] = iterations["1"]["eval"]["mean"]
-        last = max((p.iteration for p in self.phases), default=0)
-        if last > 1 and last in evaluated:
-            results["joint_return"] = iterations[str(last)]["eval"]["mean"]
-            first = torch.tensor(iterations["1"]["eval"]["per_task"])
-            final = torch.tensor(iterations[str(last)]["eval"]["per_task"])
-            diff = final - first
-            results["paired_difference"] = {
-                "mean": float(diff.mean()),
-                "stderr": float(diff.std() / len(diff) ** 0.5),
+        last = max(evaluated, default=0)
+        planned = max((p.iteration for p in self.phases), default=0)
+        if self.state.last_iteration is not None and self.state.last_iteration < planned:
+            results["stopped"] = {
+                "after_iteration": self.state.last_iteration,
+                "planned_iterations": planned,
+                "reason": "the MM step kept the previous agent (joint.stop=kept)",
             }
+        if 1 in evaluated:  # each later iteration against two-stage, on the same real tasks
+            first = torch.tensor(iterations["1"]["eval"]["per_task"])
+            for k in evaluated[1:]:
+                diff = torch.tensor(iterations[str(k)]["eval"]["per_task"]) - first
+                iterations[str(k)]["paired_difference"] = {
+                    "mean": float(diff.mean()),
+                    "stderr": float(diff.std() / len(diff) ** 0.5),
+                }
+        if last > 1:
+            results["joint_iteration"] = last
+            results["joint_return"] = iterations[str(last)]["eval"]["mean"]
+            results["paired_difference"] = iterations[str(last)].get("paired_difference")
         phases = results["phases"].values()
         results["total_seconds"] = round(sum(p.get("seconds", 0.0) for p in phases), 1)
         results["total_cpu_seconds"] = round(sum(p.get("cpu_seconds", 0.0) for p in phases), 1)

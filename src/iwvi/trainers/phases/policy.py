@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import torch
+from tensordict.nn import TensorDictModuleBase
 
 from iwvi.config import RunConfig, SACConfig, eval_kwargs
 from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
@@ -84,15 +85,18 @@ class FitPenaltyAndPrior(Phase):
 
 @dataclass(frozen=True)
 class Plan(Phase):
-    """SAC in the penalised simulation BAMDP (SPEC §6), warm-started when configured; with
-    ``sac.check_every`` the planner returns its best iterate by J, and with
-    ``objective.accept_if_not_worse`` the MM step keeps the previous policy unless the new
-    one is at least as good in the new model (SPEC §9).
+    """SAC in the penalised simulation BAMDP (the paper's Sect. IV-B), warm-started when
+    configured; with ``sac.check_every`` the planner returns its best iterate by J. With
+    ``objective.accept_if_not_worse`` the MM step (:func:`mm_step`) keeps the new agent only
+    if it does not lower the bound; a rejected iteration restores the previous agent (with
+    ``objective.mm_test="iteration"``: its policy and the model its belief runs on) and, with
+    ``joint.stop="kept"``, makes this iteration the run's last (``last_iteration``).
 
     Reads everything the planner's env needs (``model``, encodings, ``prior``, ``penalty``,
-    ``kappa``) and ``policy_state`` (warm start, MM step); writes ``policy_state``
-    (networks and Adam state) and ``results["iterations"][k]["planning" | "objective" |
-    "mm"]``. Every ``checkpoint_every`` transitions it writes the planner's progress to
+    ``kappa``), ``policy_state`` (warm start, MM step) and ``kept_agent``; writes
+    ``policy_state`` (networks and Adam state), ``kept_agent`` (the agent the next iteration
+    starts from), ``last_iteration`` and ``results["iterations"][k]["planning" |
+    "objective" | "mm"]``. Every ``checkpoint_every`` transitions it writes the planner's progress to
     ``phase_progress`` and checkpoints the run; a resumed run continues from there
     (``results["phases"][name]["resumed_at"]`` lists the transition counts).
 
@@ -154,13 +158,18 @@ class Plan(Phase):
             }
         accept = True
         if state.policy_state is not None and config.objective.accept_if_not_worse:
-            record["mm"] = mm_step(state, context, planner)
+            record["mm"] = mm_step(state, context, planner.policy, config.objective.mm_test)
             accept = record["mm"]["accepted"]
-            for key in ("objective_new", "objective_previous", "difference", "accepted"):
-                value = float(record["mm"][key])
-                context.log_scalar(f"it{self.iteration}/mm/{key}", value, state.completed)
+            for key, value in record["mm"].items():
+                if key != "test":
+                    context.log_scalar(f"it{self.iteration}/mm/{key}", value, state.completed)
         if accept:
             state.policy_state = planned
+        elif config.objective.mm_test == "iteration":
+            state.load_agent_state(state.kept_agent)  # acts exactly as before the iteration
+        if not accept and config.joint.stop == "kept":
+            state.last_iteration = self.iteration
+        state.kept_agent = state.agent_state()
         return state
 
 
@@ -271,21 +280,48 @@ def oracle_settings(
     return sac, oracle_objective(family, episodes, config.gamma, seed, config.device)
 
 
-def mm_step(state: RunState, context: RunContext, planner) -> dict[str, Any]:
-    """The MM acceptance test: J of the planned and of the previous policy in the current
-    (new) model on common random numbers; the new one is accepted unless it is worse by more
-    than the standard error of the paired difference."""
+def mm_step(
+    state: RunState, context: RunContext, new_policy: TensorDictModuleBase, test: str
+) -> dict[str, Any]:
+    """The MM step between outer iterations: should the new agent replace the previous one?
+
+    Three estimates of J on the same common random numbers (the estimator's seed, tasks and
+    start states; the latent and model noise drawn from the same streams, so only the models
+    differ): ``objective_start`` = J(previous policy; previous agent's model, where the
+    iteration began), ``objective_previous`` = J(previous policy; new model) and
+    ``objective_new`` = J(new policy; new model). Their paired differences are the model step
+    (previous − start), the policy step (new − previous) and the whole iteration (new −
+    start, their sum). ``test="iteration"`` accepts unless the whole iteration lowers the
+    bound by more than the standard error of its paired difference; ``test="policy"`` tests
+    the policy step alone. ``difference`` and ``difference_stderr`` are the tested pair.
+    """
     objective = context.objective(state)
-    new = objective.estimate(planner.policy)
+    new = objective.estimate(new_policy)
     previous = objective.estimate(context.policy(state))  # state.policy_state: the previous
-    difference = paired_difference(new, previous)
-    return {
+    steps = {"policy_step": paired_difference(new, previous)}
+    record: dict[str, Any] = {
+        "test": test,
         "objective_new": new.mean,
         "objective_previous": previous.mean,
-        "difference": difference.mean,
-        "difference_stderr": difference.stderr,
-        "accepted": bool(difference.mean >= -difference.stderr),
     }
+    if state.kept_agent is not None:
+        start_state = state.with_agent(state.kept_agent)
+        start = context.objective(start_state).estimate(context.policy(start_state))
+        record["objective_start"] = start.mean
+        steps["model_step"] = paired_difference(previous, start)
+        steps["iteration_step"] = paired_difference(new, start)
+    elif test == "iteration":
+        raise RuntimeError(
+            "objective.mm_test='iteration' needs the agent the iteration started from "
+            "(state.kept_agent), which this run's checkpoint predates; resume it with "
+            "objective.mm_test=policy"
+        )
+    for name, step in steps.items():
+        record[name], record[f"{name}_stderr"] = step.mean, step.stderr
+    tested = steps["iteration_step" if test == "iteration" else "policy_step"]
+    record["difference"], record["difference_stderr"] = tested.mean, tested.stderr
+    record["accepted"] = bool(tested.mean >= -tested.stderr)
+    return record
 
 
 def record_divergence(
