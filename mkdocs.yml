@@ -23,6 +23,7 @@ nav:
       - Compose the modules in your own TorchRL pipeline: tutorials/torchrl-pipeline.md
       - Bring your own task family and dataset: tutorials/custom-task.md
       - Run your own family through the main job: tutorials/main-job.md
+      - Your own MuJoCo family: tutorials/mujoco-family.md
       - Watch a run on wandb: tutorials/wandb.md
       - Your own phase in the MM loop: tutorials/phases.md
   - Design:

@@ -2,6 +2,7 @@
 that change the physics, TorchRL and gymnasium checks, and the main job on HalfCheetah."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -20,6 +21,7 @@ from iwvi.tasks import TaskFamilyEnv, make_family
 from iwvi.tasks.laws import LogUniform
 from iwvi.tasks.mujoco import FieldScale, HalfCheetahMassDamping, MujocoFamily
 from iwvi.trainers.checkpoint import load_checkpoint
+from test_custom_family import page_command, page_files
 from test_reliability import REPO, _kill_env, assert_same_results
 
 
@@ -158,3 +160,20 @@ def test_the_main_job_on_halfcheetah_survives_a_kill_9_and_resumes(tmp_path):
         np.isfinite(results["joint_return"])
         and len(results["iterations"]["2"]["eval"]["per_task"]) == 4
     )
+
+
+@pytest.mark.slow
+def test_the_tutorials_mujoco_family_runs_through_the_main_job(tmp_path):
+    page = REPO / "docs" / "tutorials" / "mujoco-family.md"
+    files = page_files(page)
+    assert set(files) == {"hopper_legs.py"}
+    (tmp_path / "hopper_legs.py").write_text(files["hopper_legs.py"])
+    command = [sys.executable, str(REPO / "recipes" / "joint_opt.py"), *page_command(page)]
+    env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB_")}
+    env.update(OMP_NUM_THREADS="1", WANDB_MODE="disabled")
+    done = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    results = json.loads((tmp_path / "runs/joint/custom/seed0/results.json").read_text())
+    assert np.isfinite(results["joint_return"]) and np.isfinite(results["two_stage_return"])
+    figures = sorted(p.name for p in (tmp_path / "runs/joint/custom/seed0/figures").iterdir())
+    assert "it2_evaluation_trajectories.png" in figures
