@@ -21,43 +21,42 @@ import torch
 from omegaconf import DictConfig
 
 from iwvi.config import eval_kwargs, task_family
-from iwvi.config.hydra import to_run_config
 from iwvi.evaluation.bounds import evaluate_bounds
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
 from iwvi.trainers.phases.policy import oracle_settings
-from task_choice import check_task_choice
+from iwvi.trainers.provenance import describe_start
+from startup import started
 
 
 @hydra.main(config_path="config", config_name="bounds", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    torch.set_num_threads(1)
-    check_task_choice()
-    config = to_run_config(cfg)
-    run_dir = Path(config.run_dir)
-    out = run_dir / "bounds.json"
-    if out.exists() and not config.overwrite:
-        raise FileExistsError(f"{out} exists; choose another run_dir or pass overwrite=true")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(config.seed)
-    family = task_family(config)
-    sac, objective = oracle_settings(config, family)
-    progress_path = run_dir / "oracle_progress.pt"
-    resume = load_checkpoint(progress_path) if progress_path.exists() else None
-    bounds = evaluate_bounds(
-        family,
-        eval_kwargs(config),
-        random=config.bounds.random,
-        oracle_sac=sac,
-        progress=config.progress,
-        device=config.device,
-        objective=objective,
-        resume=resume,
-        checkpoint=lambda state: save_checkpoint(state, progress_path),
-        checkpoint_every=config.checkpoint_every,
-    )
-    out.write_text(json.dumps(bounds, indent=2))
-    progress_path.unlink(missing_ok=True)
-    print(json.dumps({name: round(b["mean"], 2) for name, b in bounds.items()}))
+    with started(cfg) as (config, threads):  # checked config, threads, the run lock
+        run_dir = Path(config.run_dir)
+        out = run_dir / "bounds.json"
+        if out.exists() and not config.overwrite:
+            raise FileExistsError(f"{out} exists; choose another run_dir or pass overwrite=true")
+        torch.manual_seed(config.seed)
+        family = task_family(config)
+        sac, objective = oracle_settings(config, family)
+        progress_path = run_dir / "oracle_progress.pt"
+        resume = load_checkpoint(progress_path) if progress_path.exists() else None
+        bounds = evaluate_bounds(
+            family,
+            eval_kwargs(config),
+            random=config.bounds.random,
+            oracle_sac=sac,
+            progress=config.progress,
+            device=config.device,
+            objective=objective,
+            resume=resume,
+            checkpoint=lambda state: save_checkpoint(state, progress_path),
+            checkpoint_every=config.checkpoint_every,
+            update_threads=threads.update,
+        )
+        bounds["provenance"] = describe_start(config)
+        out.write_text(json.dumps(bounds, indent=2))
+        progress_path.unlink(missing_ok=True)
+    print(json.dumps({name: round(b["mean"], 2) for name, b in bounds.items() if "mean" in b}))
 
 
 if __name__ == "__main__":

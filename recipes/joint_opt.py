@@ -11,8 +11,6 @@ same command resumes after the last finished phase), figures/*.png and the logs.
 
 from __future__ import annotations
 
-import logging
-import os
 import sys
 from collections.abc import Callable
 
@@ -22,10 +20,8 @@ from omegaconf import DictConfig
 
 from common import make_run_logger, print_summary
 from iwvi.config import RunConfig
-from iwvi.config.hydra import settings, to_run_config
-from iwvi.config_checks import check_run_config
+from iwvi.config.hydra import settings
 from iwvi.trainers import RunContext, Trainer, make_run_state, programs
-from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.hooks import (
     register_figure_hooks,
     register_hooks_by_path,
@@ -34,32 +30,19 @@ from iwvi.trainers.hooks import (
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
 from iwvi.utils import summary_scalars
-from iwvi.utils.runlock import RunLock
-from task_choice import check_task_choice, task_family_alias
-
-log = logging.getLogger(__name__)
+from startup import started
+from task_choice import task_family_alias
 
 
 def run(cfg: DictConfig, program: Callable[[RunConfig], list[Phase]] = programs.joint) -> dict:
     """config → run directory and logger → data → components → phases → trainer.train()."""
-    torch.set_num_threads(1)
-    # in Hydra's job log: what a launcher's worker process runs with (docs/performance.md)
-    log.info(
-        "threads: torch %d, OMP_NUM_THREADS=%s, pid %d",
-        torch.get_num_threads(),
-        os.environ.get("OMP_NUM_THREADS"),
-        os.getpid(),
-    )
-    check_task_choice()  # a command that removed the task config must not run the pendulum
-    config = to_run_config(cfg)  # typed and checked before any work
-    check_run_config(cfg, config)  # unknown keys, device, budgets, data sizes
-    with RunLock(ensure_writable_dir(config.run_dir)):  # one run per run directory
+    with started(cfg) as (config, threads):  # checked config, threads, the run lock
         run_dir = prepare_run_dir(config, settings(cfg))  # refuses another config's run
         logger = make_run_logger(config, run_dir, cfg)
         torch.manual_seed(config.seed)
         family, data = make_offline_data(config, run_dir)  # collected once, then reloaded
         state = make_run_state(config, family, data)  # BAMDP model, û, ŵ: pass your own here
-        context = RunContext(config, family, logger)  # the belief and planner builders
+        context = RunContext(config, family, logger, threads=threads)  # belief and planner builders
         trainer = Trainer(program(config), state, context, run_dir)
         register_progress_hooks(trainer)
         register_figure_hooks(trainer, run_dir / "figures")

@@ -28,8 +28,7 @@ from omegaconf import DictConfig
 
 from common import make_run_logger
 from iwvi.config import PolicyEvaluationRunConfig
-from iwvi.config.hydra import settings, to_run_config
-from iwvi.config_checks import check_run_config
+from iwvi.config.hydra import settings
 from iwvi.evaluation.controllers import pendulum_swing_up_policy
 from iwvi.evaluation.figures import (
     plot_behaviour_grid,
@@ -38,7 +37,6 @@ from iwvi.evaluation.figures import (
 )
 from iwvi.evaluation.prediction import predict_behaviour, real_behaviour
 from iwvi.trainers import RunContext, RunState, Trainer, make_run_state, programs
-from iwvi.trainers.checkpoint import ensure_writable_dir
 from iwvi.trainers.hooks import (
     register_figure_hooks,
     register_hooks_by_path,
@@ -46,7 +44,7 @@ from iwvi.trainers.hooks import (
 )
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.run_dir import make_offline_data, prepare_run_dir
-from iwvi.utils.runlock import RunLock
+from startup import started
 
 
 def register_prediction_hooks(trainer: Trainer, config: PolicyEvaluationRunConfig) -> None:
@@ -124,10 +122,8 @@ def register_prediction_hooks(trainer: Trainer, config: PolicyEvaluationRunConfi
     trainer.register_op("post_train", log_ratio_figure)
 
 
-def run_policy_evaluation(cfg: DictConfig) -> dict:
-    """The whole job: data, fixed-policy trainer with its hooks, results.json."""
-    torch.set_num_threads(1)
-    config: PolicyEvaluationRunConfig = to_run_config(cfg)
+def check_policy_evaluation(config: PolicyEvaluationRunConfig) -> None:
+    """The experiment's own settings: the pendulum and two outer iterations."""
     if config.task != "pendulum":
         raise ValueError(f"task={config.task!r}; the policy-evaluation target is the pendulum's")
     if config.joint.outer_iterations != 2:
@@ -135,8 +131,11 @@ def run_policy_evaluation(cfg: DictConfig) -> dict:
             f"joint.outer_iterations={config.joint.outer_iterations}; expected 2 "
             "(plain VI, then the importance-weighted rounds)"
         )
-    check_run_config(cfg, config)  # unknown keys, device, budgets, data sizes
-    with RunLock(ensure_writable_dir(config.run_dir)):  # one run per run directory
+
+
+def run_policy_evaluation(cfg: DictConfig) -> dict:
+    """The whole job: data, fixed-policy trainer with its hooks, results.json."""
+    with started(cfg, check_policy_evaluation) as (config, threads):
         run_dir = prepare_run_dir(config, settings(cfg))
         logger = make_run_logger(config, run_dir, cfg)
         torch.manual_seed(config.seed)
@@ -144,7 +143,8 @@ def run_policy_evaluation(cfg: DictConfig) -> dict:
         target = pendulum_swing_up_policy(config.prediction.target_viscosity)
         state = make_run_state(config, family, data, target_policy=target)
         phases = programs.policy_evaluation(config)  # Plan and Evaluate swapped for a fixed policy
-        trainer = Trainer(phases, state, RunContext(config, family, logger), run_dir)
+        context = RunContext(config, family, logger, threads=threads)
+        trainer = Trainer(phases, state, context, run_dir)
         register_progress_hooks(trainer)
         register_figure_hooks(trainer, run_dir / "figures")
         register_prediction_hooks(trainer, config)

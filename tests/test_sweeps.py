@@ -24,13 +24,18 @@ import time
 from pathlib import Path
 
 import pytest
+
+from iwvi.utils.threads import available_cores
 from omegaconf import OmegaConf
 
 from test_trainer import TINY_OVERRIDES
 
 REPO = Path(__file__).resolve().parents[1]
 SEEDS = (0, 1)
-THREADS = re.compile(r"threads: torch (\d+), OMP_NUM_THREADS=(\S+), pid (\d+)")
+THREADS = re.compile(
+    r"threads=(\S+): (\d+) for the SAC updates, (\d+) for everything else.*"
+    r"OMP_NUM_THREADS=(\S+), pid (\d+)"
+)
 RAY_MISSING = not all(
     importlib.util.find_spec(name) is not None
     for name in ("ray", "hydra_plugins.hydra_ray_launcher")
@@ -73,8 +78,11 @@ def _check_jobs(tmp_path: Path, output: str, driver_pid: int) -> list[int]:
         job_log = tmp_path / "multirun" / "joint" / "pendulum" / f"seed{seed}" / "joint_opt.log"
         match = THREADS.search(job_log.read_text())
         assert match, f"no thread report in {job_log}"
-        torch_threads, omp_threads, pid = match.groups()
-        assert (torch_threads, omp_threads) == ("1", "1"), match.group(0)
+        setting, update_threads, other_threads, omp_threads, pid = match.groups()
+        # threads=auto shares the cores among the jobs side by side (2 here)
+        share = str(max(1, available_cores() // 2))
+        assert setting == "auto" and (update_threads, other_threads) == (share, "1"), match.group(0)
+        assert omp_threads == "1", match.group(0)
         pids.append(int(pid))
     assert per_task[0] != per_task[1]  # each job got its own seed's data and tasks
     assert driver_pid not in pids, "a job ran in the driver, not in a launcher worker"

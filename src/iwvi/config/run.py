@@ -56,6 +56,10 @@ class RunConfig:
     """allow starting afresh in a run_dir that holds another config's artefacts"""
     progress: bool = True
     """tqdm bars"""
+    threads: str = "auto"
+    """torch threads: ``auto`` gives the SAC gradient updates the cores this job may use
+    (divided among the jobs a launcher runs side by side) and one thread to everything else;
+    a number sets the update threads; ``1`` is one thread everywhere (iwvi.utils.threads)"""
     checkpoint_every: int = 10_000
     """transitions between the checkpoints a planning phase writes while it runs (a killed
     run resumes inside that phase); 0: checkpoints only between phases"""

@@ -31,13 +31,15 @@ def train_oracle(
     resume: Mapping[str, Any] | None = None,
     checkpoint: Callable[[dict[str, Any]], None] | None = None,
     checkpoint_every: int = 0,
+    update_threads: int = 1,
 ) -> SACPlanner:
     """SAC in the real task family with the true parameters appended to the state; with
     ``objective`` (and ``sac.check_every``), its best checked iterate by that estimate.
 
     ``checkpoint(progress)`` is called every ``checkpoint_every`` transitions; passing that
     progress back as ``resume`` continues the training there
-    (:meth:`~iwvi.planning.SACPlanner.load_phase_state`)."""
+    (:meth:`~iwvi.planning.SACPlanner.load_phase_state`). ``update_threads``: torch threads
+    of its gradient updates."""
     env = TaskFamilyEnv(family, batch_size=[sac.num_envs or 1], device=device)
     planner = SACPlanner(
         env,
@@ -48,6 +50,7 @@ def train_oracle(
         log_prefix="oracle/sac",
         gamma=gamma,
         seed=seed,
+        update_threads=update_threads,
     )
     if resume is not None:
         planner.load_phase_state(resume)
@@ -87,8 +90,8 @@ def evaluate_bounds(
     (:func:`oracle_objective`) the oracle keeps its best checked iterate and the result
     records its checks (``oracle["checks"]``, ``oracle["kept_transitions"]``) and how long it
     trained (``oracle["trained_transitions"]``, below the budget where its patience ended it).
-    ``oracle_training`` (``resume``, ``checkpoint``, ``checkpoint_every``) goes to
-    :func:`train_oracle`.
+    ``oracle_training`` (``resume``, ``checkpoint``, ``checkpoint_every``,
+    ``update_threads``) goes to :func:`train_oracle`.
 
     Example:
         >>> from iwvi.tasks import ViscousPendulum

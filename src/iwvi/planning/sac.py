@@ -56,6 +56,7 @@ from iwvi.planning.modules import (
 )
 from iwvi.planning.objective import ObjectiveEstimator
 from iwvi.planning.progress import TrainProgress, load_rng_state, rng_state
+from iwvi.utils.threads import torch_threads
 
 __all__ = ["SACPlanner"]
 
@@ -80,6 +81,8 @@ class SACPlanner:
         gamma: the discount of the soft Bellman target (the BAMDP's γ).
         seed: seeds torch's global RNG (network init, exploration, replay sampling) and
             the env. The networks and the replay buffer live on ``env.device``.
+        update_threads: torch threads of the gradient updates (collection keeps the
+            caller's); see :mod:`iwvi.utils.threads`.
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
@@ -105,8 +108,12 @@ class SACPlanner:
         *,
         gamma: float = 0.99,
         seed: int = 0,
+        update_threads: int = 1,
     ) -> None:
         config = config if config is not None else SACConfig()
+        if update_threads < 1:
+            raise ValueError(f"update_threads={update_threads}; expected >= 1")
+        self.update_threads = int(update_threads)
         if env.batch_dims != 1:
             raise ValueError(f"env.batch_size={list(env.batch_size)}; expected [B] (one dim)")
         if config.num_envs is not None and env.batch_size[0] != config.num_envs:
@@ -375,15 +382,16 @@ class SACPlanner:
                     obs=self.features(batches.obs), next_obs=self.features(batches.next_obs)
                 )
         total: dict[str, torch.Tensor] = {}
-        for i in range(num_updates):
-            if self._fused is not None:
-                losses = self._fused(SACBatch(*(x[i] for x in batches)))
-            else:
-                losses = self._sacloss_backward(batch[i])
-            self.optimizer.step()
-            self.target_updater.step()
-            for key, value in losses.items():
-                total[key] = total[key] + value if key in total else value
+        with torch_threads(self.update_threads):
+            for i in range(num_updates):
+                if self._fused is not None:
+                    losses = self._fused(SACBatch(*(x[i] for x in batches)))
+                else:
+                    losses = self._sacloss_backward(batch[i])
+                self.optimizer.step()
+                self.target_updater.step()
+                for key, value in losses.items():
+                    total[key] = total[key] + value if key in total else value
         self.updates += num_updates
         return {key: value / num_updates for key, value in total.items()}
 

@@ -9,7 +9,7 @@ user may replace, ``belief(state)`` (the online belief updater) and
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
@@ -27,6 +27,7 @@ from iwvi.trainers.builders import make_belief
 from iwvi.trainers.prior_fit import fit_belief_prior
 from iwvi.trainers.state import RunState
 from iwvi.utils.logging import SafeLogger
+from iwvi.utils.threads import ThreadPlan
 
 __all__ = [
     "POLICY_OBS_KEYS",
@@ -122,6 +123,8 @@ class RunContext:
             its progress while it runs (``state.phase_progress``; planning does with a
             :class:`~iwvi.planning.SACPlanner`); the :class:`~iwvi.trainers.Trainer` running
             the phases sets it (``None``: no checkpoints inside phases).
+        threads: torch threads per part (:class:`~iwvi.utils.threads.ThreadPlan`; the
+            recipes plan it from ``config.threads``); default one thread everywhere.
     """
 
     config: RunConfig
@@ -130,6 +133,7 @@ class RunContext:
     belief: Callable[[RunState], BeliefUpdater] | None = None
     planner: Callable[..., SACPlanner] | None = None
     checkpoint: Callable[[], None] | None = None
+    threads: ThreadPlan = field(default_factory=ThreadPlan)
 
     def __post_init__(self) -> None:
         if self.logger is not None and not isinstance(self.logger, SafeLogger):
@@ -220,6 +224,7 @@ class RunContext:
             log_prefix=log_prefix,
             gamma=self.config.gamma,
             seed=seed,
+            update_threads=self.threads.update,
         )
         if init_state is not None:
             planner.warm_start(init_state)

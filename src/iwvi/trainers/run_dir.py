@@ -32,7 +32,9 @@ __all__ = [
 ]
 
 
-RUNTIME_ONLY = ("progress", "overwrite", "logger", "run_dir", "hooks", "checkpoint_every")
+RUNTIME_ONLY = (
+    *("progress", "overwrite", "logger", "run_dir", "hooks", "checkpoint_every", "threads"),
+)
 """Settings that may change between resumes (``run_dir``: the same place, spelled another way)."""
 
 

@@ -246,6 +246,7 @@ class Bounds(Phase):
             progress=config.progress,
             device=context.device,
             objective=objective,
+            update_threads=context.threads.update,
         )
         return state
 
