@@ -11,17 +11,30 @@ from test_trainer import make_trainer, tiny_config
 
 
 class ReturnsPolicy:
-    """A planner whose training ends on a given policy state (the rest is the real one)."""
+    """A :class:`~iwvi.planning.Planner` whose training ends on a given policy state: a SAC
+    planner that loads it instead of learning."""
+
+    transitions = 0
 
     def __init__(self, planner, policy_state) -> None:
         self.planner, self.policy_state = planner, policy_state
+
+    @property
+    def policy(self):
+        return self.planner.policy
 
     def train(self, progress: bool = True, **kwargs) -> dict:
         self.planner.warm_start(self.policy_state, mode="warm_optimizer")
         return {"transitions": 0, "loss_actor": 0.0, "loss_qvalue": 0.0}
 
-    def __getattr__(self, name):
-        return getattr(self.planner, name)
+    def warm_start_state(self) -> dict:
+        return self.planner.warm_start_state()
+
+    def load_phase_state(self, state) -> None:
+        raise AssertionError("these runs are never resumed inside a phase")
+
+    def report(self) -> dict:
+        return {}
 
 
 def keeps_its_start(context) -> None:

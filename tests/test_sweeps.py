@@ -24,10 +24,9 @@ import time
 from pathlib import Path
 
 import pytest
-
-from iwvi.utils.threads import available_cores
 from omegaconf import OmegaConf
 
+from iwvi.utils.threads import available_cores
 from test_trainer import TINY_OVERRIDES
 
 REPO = Path(__file__).resolve().parents[1]

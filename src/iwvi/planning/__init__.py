@@ -25,6 +25,7 @@ from iwvi.planning.objective import (
     paired_difference,
     stratified_tasks,
 )
+from iwvi.planning.protocol import Planner
 from iwvi.planning.sac import SACPlanner
 
 __all__ = [
@@ -34,6 +35,7 @@ __all__ = [
     "ObjectiveEstimate",
     "ObjectiveEstimator",
     "ObservationFeatures",
+    "Planner",
     "SACBatch",
     "SACConfig",
     "SACModules",

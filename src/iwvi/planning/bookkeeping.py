@@ -9,7 +9,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 
 from iwvi.config.sac import WARM_START_MODES
@@ -22,6 +22,7 @@ __all__ = [
     "clone_state",
     "finished_episodes",
     "finite",
+    "load_actor",
     "load_adam_state",
     "load_networks",
     "load_warm_start",
@@ -71,6 +72,39 @@ def load_networks(
         missing, unexpected = sorted(expected - set(state)), sorted(set(state) - expected)
         raise KeyError(f"policy state mismatch: missing {missing}, unexpected {unexpected}")
     module.load_state_dict({**own, **state})
+
+
+def load_actor(actor: torch.nn.Module, policy_state: Mapping[str, Any]) -> None:
+    """Copies the actor of a policy state (or of a ``{"policy", "optimizer"}`` warm-start
+    state) into a standalone actor built by :func:`~iwvi.planning.make_sac_modules` with the
+    same shapes, in place.
+
+    Example:
+        >>> from iwvi.planning import SACConfig, SACPlanner, make_sac_modules
+        >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+        >>> env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+        >>> planner = SACPlanner(env, SACConfig(hidden=(8,)))
+        >>> actor = make_sac_modules(env, hidden=(8,)).actor
+        >>> load_actor(actor, planner.warm_start_state())
+        >>> w = TensorDict.from_module(actor).flatten_keys(".")
+        >>> key = next(iter(w.keys()))
+        >>> torch.equal(w[key], planner.policy_state()[ACTOR_PREFIX + key])
+        True
+    """
+    policy = (
+        policy_state["policy"] if set(policy_state) == {"policy", "optimizer"} else policy_state
+    )
+    saved = {k[len(ACTOR_PREFIX) :]: v for k, v in policy.items() if k.startswith(ACTOR_PREFIX)}
+    params = TensorDict.from_module(actor).flatten_keys(".")
+    if set(params.keys()) != set(saved):
+        missing, unexpected = (
+            sorted(set(params.keys()) - set(saved)),
+            sorted(set(saved) - set(params.keys())),
+        )
+        raise KeyError(f"actor state mismatch: missing {missing}, unexpected {unexpected}")
+    with torch.no_grad():
+        for key, value in saved.items():
+            params[key].copy_(value)
 
 
 def load_adam_state(optimizer: torch.optim.Optimizer, per_parameter: Mapping[Any, Any]) -> None:

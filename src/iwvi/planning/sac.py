@@ -30,7 +30,6 @@ from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
-from torchrl.objectives import SoftUpdate
 from torchrl.record.loggers import Logger
 from tqdm.auto import tqdm
 
@@ -46,17 +45,9 @@ from iwvi.planning.bookkeeping import (
     load_warm_start,
 )
 from iwvi.planning.collection import StepCollector
-from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
-from iwvi.planning.modules import (
-    action_bounds,
-    make_sac_loss,
-    make_sac_modules,
-    make_sac_optimizer,
-    resolve_angle_dims,
-)
 from iwvi.planning.objective import ObjectiveEstimator
 from iwvi.planning.progress import TrainProgress, load_rng_state, rng_state
-from iwvi.utils.threads import torch_threads
+from iwvi.planning.update import SACUpdate
 
 __all__ = ["SACPlanner"]
 
@@ -131,30 +122,13 @@ class SACPlanner:
         torch.manual_seed(seed)
         env.set_seed(seed)
 
-        nets = make_sac_modules(
-            env,
-            self.obs_keys,
-            config.hidden,
-            _ACTION,
-            resolve_angle_dims(env, config.angle_features, angle_dims),
-            config.angle_turns,
-        )
-        self.features = nets.features
+        self._update = SACUpdate.build(env, config, self.obs_keys, angle_dims, self.gamma)
+        learner = self._update
+        self.loss_module, self.optimizer = learner.loss_module, learner.optimizer
+        self.target_updater, self.features = learner.target_updater, learner.features
         """The observation features of actor and critics (``None``: the raw observation)."""
-        self.loss_module = make_sac_loss(
-            nets, env.action_spec_unbatched, config.alpha, self.gamma, self.device
-        )
-        self.target_updater = SoftUpdate(self.loss_module, tau=config.tau)
-        fused = config.update == "fused"
-        lrs = config.actor_lr, config.critic_lr
-        self.optimizer = make_sac_optimizer(self.loss_module, *lrs, fused=fused)
-        self.bf16 = fused and (native_bf16(self.device) if config.bf16 is None else config.bf16)
+        self.bf16 = learner.bf16
         """whether the update runs its hidden layers in bfloat16 (``config.bf16`` resolved)"""
-        low, high = action_bounds(env.action_spec)
-        make_fused = FusedSACGradients.from_sac_loss
-        self._fused = (
-            make_fused(self.loss_module, low, high, self.gamma, self.bf16) if fused else None
-        )
         self.replay_buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_capacity, device=self.device)
         )
@@ -176,6 +150,7 @@ class SACPlanner:
         self.kept_check: ObjectiveCheck | None = None
         """The check of the iterate the last :meth:`train` call returned (``None``: the
         last iterate, unchecked)."""
+        self._divergence_before = {"diverged": 0, "non_finite": 0}  # of a resumed call
         if init_state is not None:
             self.warm_start(init_state)
 
@@ -327,6 +302,7 @@ class SACPlanner:
         load_rng_state(state["rng"], self.device, self.env)
         self._warm = bool(state["warm"])
         self._resumed = TrainProgress.from_state_dict(state["progress"], self.device)
+        self._divergence_before = dict(state.get("divergence", self._divergence_before))
 
     def _phase_state(self, run: TrainProgress, seconds: float) -> dict[str, Any]:
         """What :meth:`load_phase_state` needs to continue the call ``run``."""
@@ -336,7 +312,34 @@ class SACPlanner:
             "rng": rng_state(self.device, self.env),
             "warm": self._warm,
             "progress": run.state_dict(seconds),
+            "divergence": self.divergence_counts(),
         }
+
+    def divergence_counts(self) -> dict[str, int]:
+        """The env's diverged and non-finite steps so far (those of an interrupted call
+        included; zeros for an env that does not count them)."""
+        counts = getattr(self.env, "divergence_counts", None)
+        now = counts() if counts is not None else {"diverged": 0, "non_finite": 0}
+        return {key: now[key] + self._divergence_before[key] for key in now}
+
+    def report(self) -> dict[str, Any]:
+        """The last :meth:`train` call for the run's records
+        (:meth:`~iwvi.planning.Planner.report`): the precision of its updates, its diverged
+        steps and, with objective checks, the checks and the kept one."""
+        counts = self.divergence_counts()
+        out: dict[str, Any] = {
+            "phase": {
+                "bf16": self.bf16,
+                "diverged_steps": counts["diverged"],
+                "non_finite_steps": counts["non_finite"],
+            }
+        }
+        if self.checks:
+            out["objective"] = {
+                "checks": [check._asdict() for check in self.checks],
+                "kept": self.kept_check._asdict(),
+            }
+        return out
 
     # -- objective checks --------------------------------------------------------------------
     def _check(self, selector: IterateSelector) -> None:
@@ -369,37 +372,14 @@ class SACPlanner:
         return td
 
     def update(self, num_updates: int = 1) -> dict[str, torch.Tensor]:
-        """Takes ``num_updates`` gradient steps on fresh replay samples (one draw for all).
+        """Takes ``num_updates`` gradient steps on fresh replay samples (one draw for all),
+        in ``update_threads`` threads (:class:`~iwvi.planning.update.SACUpdate`).
 
         Returns the mean ``loss_actor`` and ``loss_qvalue`` (device tensors, not synced).
         """
-        bs = self.config.batch_size
-        batch = self.replay_buffer.sample(num_updates * bs).reshape(num_updates, bs)
-        if self._fused is not None:
-            batches = SACBatch.from_tensordict(batch, self.obs_keys, _ACTION)
-            if self.features is not None:
-                batches = batches._replace(
-                    obs=self.features(batches.obs), next_obs=self.features(batches.next_obs)
-                )
-        total: dict[str, torch.Tensor] = {}
-        with torch_threads(self.update_threads):
-            for i in range(num_updates):
-                if self._fused is not None:
-                    losses = self._fused(SACBatch(*(x[i] for x in batches)))
-                else:
-                    losses = self._sacloss_backward(batch[i])
-                self.optimizer.step()
-                self.target_updater.step()
-                for key, value in losses.items():
-                    total[key] = total[key] + value if key in total else value
+        losses = self._update(self.replay_buffer, num_updates, self.update_threads)
         self.updates += num_updates
-        return {key: value / num_updates for key, value in total.items()}
-
-    def _sacloss_backward(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
-        self.optimizer.zero_grad()
-        out = self.loss_module(batch).select("loss_actor", "loss_qvalue")
-        (out["loss_actor"] + out["loss_qvalue"]).backward()
-        return {key: value.detach() for key, value in out.items()}
+        return losses
 
     def _log_scalars(self, scalars: Mapping[str, float]) -> None:
         """Logs ``<log_prefix>/<name>`` at the current transition count."""

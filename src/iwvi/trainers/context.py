@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded, Composite, Unbounded
+from torchrl.modules import ProbabilisticActor
 
 from iwvi.config import RunConfig
 from iwvi.data.validate import validate_dataset
@@ -21,7 +23,9 @@ from iwvi.envs.simulation import SimulationBAMDPEnv, offline_state_bound
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.belief import BeliefUpdater
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
-from iwvi.planning import ObjectiveEstimator, SACPlanner, stratified_tasks
+from iwvi.planning import ObjectiveEstimator, Planner, SACPlanner, stratified_tasks
+from iwvi.planning.bookkeeping import load_actor
+from iwvi.planning.modules import make_sac_modules
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.builders import make_belief
 from iwvi.trainers.prior_fit import fit_belief_prior
@@ -117,12 +121,16 @@ class RunContext:
         family: the task family of the data.
         logger: a torchrl logger (wrapped in :class:`~iwvi.utils.SafeLogger`) or ``None``.
         belief: ``belief(state) -> BeliefUpdater``; default :meth:`default_belief`.
-        planner: ``planner(state, init_state, seed, log_prefix="sac") -> SACPlanner``;
-            default :meth:`default_planner`.
+        planner: ``planner(state, init_state, seed, log_prefix="sac")``, any
+            :class:`~iwvi.planning.Planner`; default :meth:`default_planner` (SAC).
+        actor: ``actor(state)``, the policy of ``state.policy_state`` (what the planner's
+            ``warm_start_state()`` returned) as a TensorDictModule; default
+            :meth:`default_actor` (the SAC actor, nothing else built). Replace it with the
+            planner.
         checkpoint: ``checkpoint()`` writes the run's checkpoint now, for a phase that saves
-            its progress while it runs (``state.phase_progress``; planning does with a
-            :class:`~iwvi.planning.SACPlanner`); the :class:`~iwvi.trainers.Trainer` running
-            the phases sets it (``None``: no checkpoints inside phases).
+            its progress while it runs (``state.phase_progress``; planning does); the
+            :class:`~iwvi.trainers.Trainer` running the phases sets it (``None``: no
+            checkpoints inside phases).
         threads: torch threads per part (:class:`~iwvi.utils.threads.ThreadPlan`; the
             recipes plan it from ``config.threads``); default one thread everywhere.
     """
@@ -131,7 +139,8 @@ class RunContext:
     family: TaskFamily
     logger: SafeLogger | None = None
     belief: Callable[[RunState], BeliefUpdater] | None = None
-    planner: Callable[..., SACPlanner] | None = None
+    planner: Callable[..., Planner] | None = None
+    actor: Callable[[RunState], TensorDictModuleBase] | None = None
     checkpoint: Callable[[], None] | None = None
     threads: ThreadPlan = field(default_factory=ThreadPlan)
 
@@ -140,6 +149,7 @@ class RunContext:
             self.logger = SafeLogger(self.logger)  # a failing logger must not stop training
         self.belief = self.belief or self.default_belief
         self.planner = self.planner or self.default_planner
+        self.actor = self.actor or self.default_actor
 
     @property
     def device(self) -> torch.device:
@@ -232,12 +242,32 @@ class RunContext:
 
     def policy(self, state: RunState) -> TensorDictModuleBase:
         """The target policy (policy evaluation), else the planned policy of
-        ``state.policy_state`` (built without touching the global RNG stream)."""
+        ``state.policy_state`` (:attr:`actor`)."""
         if state.target_policy is not None:
             return state.target_policy
         if state.policy_state is None:
             raise RuntimeError("no policy has been planned yet")
+        return self.actor(state)
+
+    def default_actor(self, state: RunState) -> ProbabilisticActor:
+        """The SAC actor of ``state.policy_state`` (built alone, without its planner, env or
+        critics' optimiser; the global RNG stream is left as it was)."""
+        family, sac = self.family, self.config.sac
+        z_dim = state.task_loc.shape[-1]
+        observation = Composite(
+            observation=Unbounded(family.state_dim),
+            belief=Composite(loc=Unbounded(z_dim), log_var=Unbounded(z_dim)),
+        )
+        action = Bounded(family.action_low, family.action_high, shape=(family.action_dim,))
+        angles = family.angle_dims if sac.angle_features else ()
         with torch.random.fork_rng(devices=[]):
-            planner = self.planner(state, None, 0)
-            planner.warm_start(state.policy_state, mode="warm")
-            return planner.policy
+            nets = make_sac_modules(
+                (observation, action),
+                POLICY_OBS_KEYS,
+                sac.hidden,
+                "action",
+                angles,
+                sac.angle_turns,
+            )
+        load_actor(nets.actor, state.policy_state)
+        return nets.actor.to(self.device)

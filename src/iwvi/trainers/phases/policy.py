@@ -15,7 +15,7 @@ from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
 from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
 from iwvi.objectives.penalty import PenaltyLoss
-from iwvi.planning import ObjectiveEstimator, SACPlanner, paired_difference
+from iwvi.planning import ObjectiveEstimator, paired_difference
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
@@ -113,49 +113,39 @@ class Plan(Phase):
         seed = int(torch.randint(2**31 - 1, ()))
         planner = context.planner(state, init, seed, f"it{self.iteration}/sac")
         saved = state.phase_progress
-        before = {"diverged": 0, "non_finite": 0}  # diverged steps before a resume
-        if saved is not None and saved["phase"] == self.name and isinstance(planner, SACPlanner):
-            planner.load_phase_state(saved["planner"])
-            before = saved["divergence"]
+        if saved is not None and saved["phase"] == self.name:
+            planner_state = saved["planner"]
+            if "divergence" in saved:  # checkpoints before the Planner protocol kept it here
+                planner_state = {**planner_state, "divergence": saved["divergence"]}
+            planner.load_phase_state(planner_state)
             resumed = state.phase_record(self.name).setdefault("resumed_at", [])
             resumed.append(planner.transitions)
 
-        def divergence() -> dict[str, int]:
-            counts = planner.env.divergence_counts()
-            return {key: counts[key] + before[key] for key in counts}
-
         def save_progress(planner_state: dict[str, Any]) -> None:
-            state.phase_progress = {
-                "phase": self.name,
-                "planner": planner_state,
-                "divergence": divergence(),
-            }
+            state.phase_progress = {"phase": self.name, "planner": planner_state}
             context.checkpoint()
 
-        if isinstance(planner, SACPlanner) and context.checkpoint is not None:
-            every = config.checkpoint_every  # a planner of your own: checkpoints between phases
-            stats = planner.train(
-                progress=config.progress, checkpoint=save_progress, checkpoint_every=every
-            )
-        else:
-            stats = planner.train(progress=config.progress)
-        state.phase_record(self.name)["bf16"] = planner.bf16
-        record_divergence(self.name, divergence(), stats, state.results)
+        checkpoint = save_progress if context.checkpoint is not None else None
+        stats = planner.train(
+            progress=config.progress,
+            checkpoint=checkpoint,
+            checkpoint_every=config.checkpoint_every,
+        )
+        report = planner.report()
+        state.phase_record(self.name).update(report.get("phase", {}))
+        warn_about_divergence(self.name, state.phase_record(self.name), stats)
         planned = planner.warm_start_state()
-        bad = [k for k, v in planned["policy"].items() if not torch.isfinite(v).all()]
+        bad = [k for k, v in flat_tensors(planned) if not torch.isfinite(v).all()]
         if bad:
             raise FloatingPointError(
-                f"{self.name}: SAC diverged; non-finite parameters {bad[:3]} after "
-                f"{int(stats['transitions'])} transitions (losses: actor {stats['loss_actor']}, "
-                f"critic {stats['loss_qvalue']})"
+                f"{self.name}: the planner diverged; non-finite parameters {bad[:3]} after "
+                f"{int(stats['transitions'])} transitions (losses: actor "
+                f"{stats.get('loss_actor')}, critic {stats.get('loss_qvalue')})"
             )
         record = state.iteration(self.iteration)
         record["planning"] = {k: float(v) for k, v in stats.items()}
-        if planner.checks:
-            record["objective"] = {
-                "checks": [check._asdict() for check in planner.checks],
-                "kept": planner.kept_check._asdict(),
-            }
+        if "objective" in report:
+            record["objective"] = report["objective"]
         accept = True
         if state.policy_state is not None and config.objective.accept_if_not_worse:
             record["mm"] = mm_step(state, context, planner.policy, config.objective.mm_test)
@@ -325,19 +315,33 @@ def mm_step(
     return record
 
 
-def record_divergence(
-    name: str, counts: dict[str, int], stats: dict[str, float], results: dict[str, Any]
-) -> None:
-    """Records a planning phase's diverged simulated steps (SPEC §5 handles them: clipped,
-    ended, punished) and warns, naming the phase, when model predictions were not finite."""
-    results["phases"].setdefault(name, {}).update(
-        diverged_steps=counts["diverged"], non_finite_steps=counts["non_finite"]
-    )
-    if counts["non_finite"]:
+def flat_tensors(nest: Any, prefix: str = "") -> list[tuple[str, torch.Tensor]]:
+    """``(dotted key, tensor)`` of every tensor in a nest of dicts.
+
+    Example:
+        >>> [k for k, _ in flat_tensors({"policy": {"w": torch.zeros(1)}, "step": 3})]
+        ['policy.w']
+    """
+    if isinstance(nest, torch.Tensor):
+        return [(prefix, nest)]
+    if isinstance(nest, dict):
+        return [
+            pair
+            for key, value in nest.items()
+            for pair in flat_tensors(value, f"{prefix}.{key}" if prefix else str(key))
+        ]
+    return []
+
+
+def warn_about_divergence(name: str, record: dict[str, Any], stats: dict[str, float]) -> None:
+    """Warns, naming the phase, when simulated steps had non-finite model predictions (the
+    simulation handles them: clipped, ended, punished; docs/concepts.md)."""
+    non_finite = record.get("non_finite_steps", 0)
+    if non_finite:
         warnings.warn(
-            f"{name}: {counts['non_finite']} simulated steps (of {int(stats['transitions'])} "
+            f"{name}: {non_finite} simulated steps (of {int(stats['transitions'])} "
             "transitions) had non-finite model predictions; each ended its episode as a "
-            "divergence (SPEC §5)",
+            "divergence",
             RuntimeWarning,
             stacklevel=2,
         )

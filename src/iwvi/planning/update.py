@@ -1,0 +1,139 @@
+"""SAC gradient steps on replay samples: the fused pass or TorchRL's ``SACLoss`` + autograd,
+then Adam and ``SoftUpdate``, in as many threads as the updates are given."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.data import ReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.objectives import SACLoss, SoftUpdate
+
+from iwvi.config.sac import SACConfig
+from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
+from iwvi.planning.modules import (
+    action_bounds,
+    make_sac_loss,
+    make_sac_modules,
+    make_sac_optimizer,
+    resolve_angle_dims,
+)
+from iwvi.utils.threads import torch_threads
+
+__all__ = ["SACUpdate"]
+
+
+class SACUpdate:
+    """``update(replay_buffer, n, threads)``: ``n`` gradient steps on one replay draw.
+
+    Args:
+        loss_module: the ``SACLoss`` (its networks, shared with the optimiser).
+        optimizer: Adam over actor and critics.
+        target_updater: ``SoftUpdate`` of the target critics.
+        fused: the fused gradients (:class:`~iwvi.planning.FusedSACGradients`), or ``None``
+            for ``SACLoss`` + autograd.
+        features: the observation features of actor and critics (``None``: raw).
+        obs_keys: the observation entries, concatenated.
+        action_key: where the action is.
+        batch_size: transitions per step.
+        bf16: whether ``fused`` runs its hidden layers in bfloat16.
+
+    Example:
+        >>> from iwvi.planning import SACConfig
+        >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
+        >>> env = TaskFamilyEnv(ViscousPendulum(), batch_size=[2])
+        >>> update = SACUpdate.build(env, SACConfig(hidden=(8,)), ["observation"], None, 0.99)
+        >>> update.bf16 in (True, False), update.fused is not None
+        (True, True)
+    """
+
+    def __init__(
+        self,
+        loss_module: SACLoss,
+        optimizer: torch.optim.Optimizer,
+        target_updater: SoftUpdate,
+        fused: FusedSACGradients | None,
+        features: nn.Module | None,
+        obs_keys: Sequence[NestedKey],
+        action_key: NestedKey,
+        batch_size: int,
+        bf16: bool = False,
+    ) -> None:
+        self.loss_module, self.optimizer = loss_module, optimizer
+        self.target_updater, self.fused, self.features = target_updater, fused, features
+        self.obs_keys, self.action_key = list(obs_keys), action_key
+        self.batch_size, self.bf16 = batch_size, bf16
+
+    @classmethod
+    def build(
+        cls,
+        env: EnvBase,
+        config: SACConfig,
+        obs_keys: Sequence[NestedKey],
+        angle_dims: Sequence[int] | None,
+        gamma: float,
+        action_key: NestedKey = "action",
+    ) -> SACUpdate:
+        """The networks of ``config`` for ``env`` (:func:`~iwvi.planning.make_sac_modules`),
+        their ``SACLoss``, Adam, ``SoftUpdate`` and, with ``config.update="fused"``, the fused
+        gradients in the precision ``config.bf16`` resolves to, on ``env.device``."""
+        device = torch.device(env.device if env.device is not None else "cpu")
+        angles = resolve_angle_dims(env, config.angle_features, angle_dims)
+        nets = make_sac_modules(
+            env, obs_keys, config.hidden, action_key, angles, config.angle_turns
+        )
+        loss = make_sac_loss(nets, env.action_spec_unbatched, config.alpha, gamma, device)
+        updater = SoftUpdate(loss, tau=config.tau)
+        fused = config.update == "fused"
+        optimizer = make_sac_optimizer(loss, config.actor_lr, config.critic_lr, fused=fused)
+        bf16 = fused and (native_bf16(device) if config.bf16 is None else config.bf16)
+        low, high = action_bounds(env.action_spec)
+        grads = FusedSACGradients.from_sac_loss(loss, low, high, gamma, bf16) if fused else None
+        return cls(
+            loss,
+            optimizer,
+            updater,
+            grads,
+            nets.features,
+            obs_keys,
+            action_key,
+            config.batch_size,
+            bf16,
+        )
+
+    def __call__(
+        self, replay_buffer: ReplayBuffer, num_updates: int, threads: int = 1
+    ) -> dict[str, torch.Tensor]:
+        """Takes ``num_updates`` steps; returns the mean ``loss_actor`` and ``loss_qvalue``
+        (device tensors, not synced)."""
+        bs = self.batch_size
+        batch = replay_buffer.sample(num_updates * bs).reshape(num_updates, bs)
+        if self.fused is not None:
+            batches = SACBatch.from_tensordict(batch, self.obs_keys, self.action_key)
+            if self.features is not None:
+                batches = batches._replace(
+                    obs=self.features(batches.obs), next_obs=self.features(batches.next_obs)
+                )
+        total: dict[str, torch.Tensor] = {}
+        with torch_threads(threads):
+            for i in range(num_updates):
+                if self.fused is not None:
+                    losses = self.fused(SACBatch(*(x[i] for x in batches)))
+                else:
+                    losses = self.sacloss_backward(batch[i])
+                self.optimizer.step()
+                self.target_updater.step()
+                for key, value in losses.items():
+                    total[key] = total[key] + value if key in total else value
+        return {key: value / num_updates for key, value in total.items()}
+
+    def sacloss_backward(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The reference path: ``SACLoss`` on one batch and autograd's gradients."""
+        self.optimizer.zero_grad()
+        out = self.loss_module(batch).select("loss_actor", "loss_qvalue")
+        (out["loss_actor"] + out["loss_qvalue"]).backward()
+        return {key: value.detach() for key, value in out.items()}
