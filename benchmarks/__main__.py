@@ -36,11 +36,6 @@ SUITES = {
     "mujoco": ("benchmarks.bench_mujoco", [], ["--batch", "16"]),
     "belief": ("benchmarks.bench_belief", [], None),
     "joint": ("benchmarks.bench_joint", [], []),
-    "vamp_prior": (
-        "benchmarks.bench_vamp_prior",
-        [],
-        ["--tasks", "300", "--held-out", "60", "--vae-epochs", "10"],
-    ),
 }
 """name: (module, arguments, arguments with --quick; None: skipped with --quick)"""
 COLUMNS = ["suite", "figure", "ours", "baseline", "ratio", "baseline_is", "peak_rss_mb"]

@@ -1,7 +1,7 @@
-"""The reference belief for accuracy checks: the authors' brute-force update (SPEC §4).
+"""The reference belief for accuracy checks: the authors' brute-force update (docs/concepts.md, "Belief updates").
 
 Not part of the library: it is what the fast updaters of :mod:`iwvi.models.belief` are
-measured against, by ``benchmarks/belief_accuracy.py``, ``benchmarks/bench_belief.py``,
+measured against, by ``studies/belief_accuracy.py``, ``benchmarks/bench_belief.py``,
 ``benchmarks/bench_sim_env.py`` and ``tests/test_belief.py`` (as ``benchmarks.belief_reference``).
 """
 
@@ -22,7 +22,7 @@ __all__ = ["BruteForceBelief"]
 class BruteForceBelief(HistoryBelief):
     """The reference: a fresh multi-start Adam minimisation of F over the history, every step.
 
-    The authors' settings (SPEC §4) are the defaults: Adam with ``lr`` 2e-3, at most
+    The authors' settings (docs/concepts.md, "Belief updates") are the defaults: Adam with ``lr`` 2e-3, at most
     ``max_iters`` 5000 iterations, each start stopping after ``patience`` 5 iterations without
     a lower F, the best of ``num_starts`` 27 starts (the prior mean, then quasi-random locs
     from the prior, all with the prior's log-variance). The expectation in F uses a

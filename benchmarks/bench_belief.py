@@ -17,8 +17,8 @@ import time
 
 import torch
 
-from benchmarks.belief_accuracy import brute_force_at, fit_latent_decoder, random_policy, rollout
 from benchmarks.belief_reference import BruteForceBelief
+from benchmarks.belief_setup import brute_force_at, fit_latent_decoder, random_policy, rollout
 from iwvi.models.belief import (
     BeliefUpdater,
     GaussianFilterBelief,

@@ -2,7 +2,7 @@
 
 A full run takes tens of minutes, so by default this reads the ``results.json`` of a
 finished run (``python recipes/joint_opt.py``, or the Table 1 sweep); ``--run`` starts one
-first. The baseline is the authors' code on this machine (SPEC §8): 68 minutes for the
+first. The baseline is the authors' code on this machine (the paper's Sect. V-B): 68 minutes for the
 two-stage method alone (pendulum, seed 0), against our whole joint run (two-stage
 included).
 
@@ -22,7 +22,7 @@ from benchmarks.common import print_table
 
 REPO = Path(__file__).resolve().parents[1]
 AUTHORS_TWO_STAGE_SECONDS = 68 * 60
-"""The authors' code, two-stage on pendulum seed 0, on this machine (SPEC §8)."""
+"""The authors' code, two-stage on pendulum seed 0, on this machine (the paper's Sect. V-B)."""
 GROUPS = {
     "VAE fits": lambda name: name.endswith("/vae"),
     "ratio fits": lambda name: name.endswith("/ratio"),
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             "figure": "joint run, total (s)",
             "ours": total,
             "baseline": float(AUTHORS_TWO_STAGE_SECONDS),
-            "baseline_is": "authors' code, two-stage only (SPEC §8)",
+            "baseline_is": "authors' code, two-stage only (the paper's Sect. V-B)",
             "ratio": AUTHORS_TWO_STAGE_SECONDS / total,
             "peak_rss_mb": max((p.get("peak_rss_mb", 0.0) for p in phases.values()), default=None)
             or None,

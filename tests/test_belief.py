@@ -1,4 +1,4 @@
-"""Tests of the online belief updaters (SPEC §4)."""
+"""Tests of the online belief updaters (docs/concepts.md, "Belief updates")."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ ALL = FAST | {
 def pendulum():
     """A decoder with a real latent (z = standardised viscosity), 6 fresh 100-step episodes.
 
-    Fitted as ``benchmarks/belief_accuracy.py`` does, on fewer data: the mean by least
+    Fitted as ``studies/belief_accuracy.py`` does, on fewer data: the mean by least
     squares, the log-variance by likelihood, z perturbed by N(0, 0.1²).
     """
     family = ViscousPendulum()

@@ -42,7 +42,7 @@ def test_a_swing_up_controller_beats_random_and_the_bounds_make_sense():
     ceiling = 0.0
     floor = -(1 - 0.99**200) / (1 - 0.99)  # reward −1 at every step
     assert floor <= random.mean < controller.mean <= ceiling
-    # a policy that never swings up scores about −86.6 (SPEC §8)
+    # a policy that never swings up scores about −86.6 (the paper's Sect. V-B)
     assert -88 < random.mean < -78
 
 

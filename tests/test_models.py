@@ -194,7 +194,7 @@ def test_angle_features_make_the_model_periodic_in_the_angle_only(data):
         model.decoder(state, action, z)[0], model.decoder(faster, action, z)[0]
     )
     assert CartpoleSwingUp.angle_dims == (2,)
-    # off, or without the angle dims, it is the raw-angle network of SPEC §3
+    # off, or without the angle dims, it is the raw-angle network of eqs. 3 and 11
     raw = BAMDPModel(2, 1, ModelConfig(angle_features=False), ViscousPendulum.angle_dims)
     assert BAMDPModel(2, 1).decoder.hidden.in_features == 2 + 1 + 1
     assert raw.decoder.hidden.in_features == 2 + 1 + 1

@@ -475,7 +475,9 @@ def test_non_finite_model_rollouts_in_planning_are_handled_and_reported(tmp_path
     assert counts["non_finite_steps"] > 0
     assert counts["diverged_steps"] >= counts["non_finite_steps"]
     planning = trainer.state.results["iterations"]["1"]["planning"]
-    assert math.isfinite(planning["reward"])  # SPEC §5: the divergence reward, not NaN
+    assert math.isfinite(
+        planning["reward"]
+    )  # eq. 13; docs/concepts.md, "The penalty": the divergence reward, not NaN
     assert all(torch.isfinite(v).all() for v in trainer.state.policy_state["policy"].values())
 
 

@@ -17,7 +17,7 @@ from iwvi.tasks import (
 
 
 def pendulum_reference(state, action, c):
-    """Per-sample SPEC §1 pendulum in plain Python floats."""
+    """Per-sample the paper's appendix, experiment settings pendulum in plain Python floats."""
     theta, theta_dot = float(state[0]), float(state[1])
     u = min(max(float(action[0]), -2.0), 2.0)
     g, l, m, dt = 10.0, 1.0, 0.5, 0.1

@@ -1,6 +1,6 @@
 # @package _global_
 # preset=paper: the paper's algorithm, and the authors' code where the paper is silent
-# (SPEC §9). One line per difference from preset=default; the comment names its row of the
+# (docs/concepts.md, "The MM loop"). One line per difference from preset=default; the comment names its row of the
 # "Presets" table in docs/deviations.md.
 preset: paper
 run_dir: runs/${name}/paper/${task}/seed${seed}

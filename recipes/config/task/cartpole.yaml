@@ -1,5 +1,5 @@
 # @package _global_
-# Cart-pole swing-up (SPEC §1, §3): z_dim 2, decoder hidden 64.
+# Cart-pole swing-up (the paper's appendix, experiment settings): z_dim 2, decoder hidden 64.
 task: cartpole
 model:
   z_dim: 2

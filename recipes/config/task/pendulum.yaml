@@ -1,5 +1,5 @@
 # @package _global_
-# Viscous pendulum (SPEC §1, §3): z_dim 1, decoder hidden 48.
+# Viscous pendulum (the paper's appendix, experiment settings): z_dim 1, decoder hidden 48.
 task: pendulum
 model:
   z_dim: 1

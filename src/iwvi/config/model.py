@@ -1,4 +1,4 @@
-"""Sizes of the BAMDP model (SPEC §3)."""
+"""Sizes of the BAMDP model (eqs. 3 and 11)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ AGGREGATIONS = ("sum", "mean", "sqrt")
 
 @dataclass
 class ModelConfig:
-    """Sizes of the BAMDP model (SPEC §3)."""
+    """Sizes of the BAMDP model (eqs. 3 and 11)."""
 
     z_dim: int = 1
     """latent size: 1 for the pendulum, 2 for the cart-pole"""

@@ -1,4 +1,4 @@
-"""Every hyperparameter of the SAC planner (SPEC §6 defaults)."""
+"""Every hyperparameter of the SAC planner (the paper's Sect. IV-A defaults)."""
 
 from __future__ import annotations
 

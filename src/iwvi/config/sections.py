@@ -35,7 +35,7 @@ MM_TESTS = ("iteration", "policy")
 
 @dataclass
 class DataConfig:
-    """Offline data (SPEC §2)."""
+    """Offline data (the paper's Sect. V)."""
 
     num_tasks: int = 100
     """M: tasks in the offline data"""
@@ -83,7 +83,7 @@ class DataConfig:
 
 @dataclass
 class BeliefConfig:
-    """The online belief updater (SPEC §4)."""
+    """The online belief updater (docs/concepts.md, "Belief updates")."""
 
     kind: str = "grid"
     """grid (exact posterior on a grid, then a Gaussian fit), filter (one Gaussian
@@ -125,7 +125,7 @@ class BeliefConfig:
 
 @dataclass
 class PenaltyConfig:
-    """Penalty model û and κ̃ (SPEC §5)."""
+    """Penalty model û and κ̃ (eq. 13; docs/concepts.md, "The penalty")."""
 
     c: float = 0.1
     """c of κ̃ = c(1−γ) / (2√(ℓ̃ − h̃_min))"""
@@ -159,7 +159,7 @@ class PenaltyConfig:
 
 @dataclass
 class RatioConfig:
-    """Density-ratio model ŵ and its simulated data (SPEC §7)."""
+    """Density-ratio model ŵ and its simulated data (Algorithm 3, eq. 14)."""
 
     hidden: tuple[int, ...] = (32, 32, 32)
     """hidden widths of ŵ (tanh)"""
@@ -195,7 +195,7 @@ class RatioConfig:
 
 @dataclass
 class JointConfig:
-    """The MM loop: Algorithm 2 (outer) with Algorithm 3 (inner) (SPEC §7)."""
+    """The MM loop: Algorithm 2 (outer) with Algorithm 3 (inner) (the paper's Sect. IV)."""
 
     outer_iterations: int = 2
     """1 = two-stage; 2 = two-stage, then importance-weighted VI and re-planning"""
@@ -257,7 +257,7 @@ class ObjectiveConfig:
 
 @dataclass
 class EvalConfig:
-    """Evaluation in the real BAMDP (SPEC §8)."""
+    """Evaluation in the real BAMDP (the paper's Sect. V-B)."""
 
     num_tasks: int = 100
     """freshly sampled tasks"""

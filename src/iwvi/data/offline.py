@@ -1,4 +1,4 @@
-"""Collect, split, save and load offline meta-RL datasets (SPEC §2)."""
+"""Collect, split, save and load offline meta-RL datasets (the paper's Sect. V)."""
 
 from __future__ import annotations
 
@@ -127,7 +127,7 @@ def scaled_box(spec: Bounded, scale: float) -> Bounded:
 def split_tasks(
     data: TensorDictBase, num_validation: int = 20
 ) -> tuple[TensorDictBase, TensorDictBase]:
-    """Splits by task: the first ``num_validation`` tasks validate, the rest train (SPEC §2).
+    """Splits by task: the first ``num_validation`` tasks validate, the rest train (the paper's Sect. V).
 
     Example:
         >>> from iwvi.tasks import ViscousPendulum

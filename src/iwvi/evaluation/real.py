@@ -1,4 +1,4 @@
-"""Evaluation in the real BAMDP (SPEC §8): fresh tasks, deterministic policy, online belief."""
+"""Evaluation in the real BAMDP (the paper's Sect. V-B): fresh tasks, deterministic policy, online belief."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Task-conditioned regressors: the penalty model û and the density-ratio model ŵ (SPEC §5, §7)."""
+"""Task-conditioned regressors: the penalty model û and the density-ratio model ŵ (eqs. 13 and 14)."""
 
 from __future__ import annotations
 
@@ -74,7 +74,7 @@ _TASK_KEYS = ("observation", "action", "z", "task_loc", "task_log_var")
 
 
 class PenaltyModel(TensorDictModule):
-    """û_{m,θ,z}(s, a): regression of the decoder's −log-likelihood (SPEC §5).
+    """û_{m,θ,z}(s, a): regression of the decoder's −log-likelihood (eq. 13; docs/concepts.md, "The penalty").
 
     Reads ``(s, a, z, μ_m, log σ²_m)`` and writes ``out_key`` ``[..., 1]``.
     ``standardize_inputs=False`` feeds them raw (see :class:`ConditionedMLP`).
@@ -109,7 +109,7 @@ class PenaltyModel(TensorDictModule):
 
 
 class DensityRatioModel(TensorDictModule):
-    """ŵ(s, a, z, μ_m) ≈ d̂^π_{θ,z}(s, a) / d^off_m(s, a) (SPEC §7): softplus, clamped.
+    """ŵ(s, a, z, μ_m) ≈ d̂^π_{θ,z}(s, a) / d^off_m(s, a) (Algorithm 3, eq. 14): softplus, clamped.
 
     ``standardize_inputs=False`` feeds the inputs raw (see :class:`ConditionedMLP`).
 

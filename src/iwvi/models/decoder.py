@@ -1,4 +1,4 @@
-"""The latent-conditioned Gaussian dynamics decoder P̂_θ(Δs | s, a, z) (SPEC §3)."""
+"""The latent-conditioned Gaussian dynamics decoder P̂_θ(Δs | s, a, z) (eqs. 3 and 11)."""
 
 from __future__ import annotations
 

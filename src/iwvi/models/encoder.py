@@ -1,4 +1,4 @@
-"""The permutation-invariant set encoder q_φ(z | D_m) (eq. 11, SPEC §3)."""
+"""The permutation-invariant set encoder q_φ(z | D_m) (eq. 11, eqs. 3 and 11)."""
 
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ class ELBOLoss(LossModule):
 
     Args:
         model: the :class:`~iwvi.models.BAMDPModel` being fitted.
-        kl_weight: ν (SPEC: 1).
+        kl_weight: ν (the paper: 1).
         weight_key: optional ``[M, N]`` entry of the input: per-transition weights.
         mask_key: optional ``[M, N]`` entry of the input: which transitions count.
 

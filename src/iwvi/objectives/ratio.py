@@ -1,4 +1,4 @@
-"""The logistic density-ratio loss of ŵ (SPEC §7)."""
+"""The logistic density-ratio loss of ŵ (Algorithm 3, eq. 14)."""
 
 from __future__ import annotations
 

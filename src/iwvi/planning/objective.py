@@ -1,4 +1,4 @@
-"""The unified objective J(π; model): a policy's penalised discounted return in an env (SPEC §9).
+"""The unified objective J(π; model): a policy's penalised discounted return in an env (docs/concepts.md, "The MM loop").
 
 :class:`ObjectiveEstimator` runs one episode in each of the ``N`` sub-envs of a batched env
 (in the simulation BAMDP: the belief prior, a task per sub-env, ``z ~ q_m``, the penalised
@@ -11,7 +11,7 @@ sync, at the end). The global RNG is left as it was, so a check inside training 
 nothing else in the run.
 
 By default the policy acts with its **mean action** (``ExplorationType.DETERMINISTIC``):
-that is the policy the planner returns and the evaluation runs (SPEC §8).
+that is the policy the planner returns and the evaluation runs (the paper's Sect. V-B).
 ``deterministic=False`` scores the stochastic policy instead, its action noise drawn from
 a stream seeded with ``seed`` (common across policies of the same action size).
 """

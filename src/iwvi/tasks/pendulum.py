@@ -1,4 +1,4 @@
-"""The viscous pendulum swing-up family (SPEC §1)."""
+"""The viscous pendulum swing-up family (the paper's appendix, experiment settings)."""
 
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ class GaussianFilterBelief(BeliefUpdater):
     dimension: ``num_nodes**z_dim`` decoder evaluations per env per iteration and no history.
     For ``z_dim = 1`` it equals F's minimiser when the likelihood is Gaussian in ``z``;
     otherwise each projection to a diagonal Gaussian adds an error (posterior correlations
-    between latent dims are dropped at every step; see ``benchmarks/belief_accuracy.py``).
+    between latent dims are dropped at every step; see ``studies/belief_accuracy.py``).
 
     Example:
         >>> updater = GaussianFilterBelief(GaussianDynamicsNet(2, 1, 2))

@@ -76,7 +76,7 @@ class FitRatio(Phase):
     Reads ``model``, ``task_loc``, ``task_log_var``, ``ratio_weight`` (for κ̃), the policy
     (planned, or the target policy); writes ``kappa``, ``ratio``, ``ratio_weight``,
     ``last_simulated``. The occupancy data are rollouts of the current stochastic policy
-    with ``z = μ_m`` and no penalty (SPEC §7); κ̃ is logged as ``<round>/kappa``.
+    with ``z = μ_m`` and no penalty (Algorithm 3, eq. 14); κ̃ is logged as ``<round>/kappa``.
 
     Example:
         >>> FitRatio("it2/iw0/ratio", iteration=2).round_name

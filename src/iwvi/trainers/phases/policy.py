@@ -28,7 +28,7 @@ __all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"
 
 @dataclass(frozen=True)
 class FitPenaltyAndPrior(Phase):
-    """β⁰ of the current encodings, then û, h̃_min-based κ̃ (SPEC §4–5).
+    """β⁰ of the current encodings, then û, h̃_min-based κ̃ (docs/concepts.md, "Belief updates" and "The penalty").
 
     Reads ``model`` (frozen), ``task_loc``, ``task_log_var``, ``h_min``, ``ratio_weight``;
     writes ``prior``, ``penalty``, ``kappa``. A VampPrior's fit is recorded as
@@ -165,7 +165,7 @@ class Plan(Phase):
 
 @dataclass(frozen=True)
 class Evaluate(Phase):
-    """The policy in 100 fresh real tasks (SPEC §8), the belief updated online; then how
+    """The policy in 100 fresh real tasks (the paper's Sect. V-B), the belief updated online; then how
     wrong the model is where the policy goes: its real against its predicted return in each
     offline task (:func:`~iwvi.evaluation.prediction.planned_return_error`, an analysis
     that reads the tasks' true parameters, skipped when the data have none).

@@ -17,7 +17,7 @@ The summary rows compare each VampPrior (ours) with the Gaussian fit (baseline):
 likelihood ratio ``exp(Δ mean log β⁰)`` and ``KL`` ratio; and with the exact mixture for the
 grid-evaluation time. Contended 2-core machine: times are best-of-repeats.
 
-    python -m benchmarks.bench_vamp_prior [--tasks 1000 --transitions 100 --vae-epochs 60]
+    python -m studies.vamp_prior [--tasks 1000 --transitions 100 --vae-epochs 60]
 """
 
 from __future__ import annotations

@@ -6,10 +6,10 @@ best epoch, the per-task validation NLL at z = μ_m and how far each validation 
 lie outside the training tasks' range (the angle is never wrapped, so a random policy can spin
 a validation pendulum to angles no training task reached).
 
-    python -m benchmarks.vae_seeds --task pendulum --seeds 0,1,2,3,4 [--raw-angles] [--out f.json]
+    python -m studies.vae_seeds --task pendulum --seeds 0,1,2,3,4 [--raw-angles] [--out f.json]
 
 ``--raw-angles`` runs the same fits with ``model.angle_features=false``: the networks of
-SPEC §3, which see the unwrapped angle itself instead of its (sin, cos).
+eqs. 3 and 11, which see the unwrapped angle itself instead of its (sin, cos).
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from benchmarks.vae_fit import per_task_nll
 from iwvi.config.hydra import to_run_config
 from iwvi.data import collect_offline_dataset
 from iwvi.tasks import make_family
 from iwvi.trainers import RunContext, make_run_state, phase_seed
 from iwvi.trainers.phases import FitModel
+from studies.vae_fit import per_task_nll
 
 RECIPES = Path(__file__).resolve().parents[1] / "recipes"
 

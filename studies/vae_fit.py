@@ -4,7 +4,7 @@ Compares, in one run, encoder variants (aggregation, input normalisation) and ba
 training tasks in one step against one task per step (the authors' way), plus a decoder
 without a latent as the floor the latent must beat.
 
-    python benchmarks/vae_fit.py [--runs sum-encnorm:8,sum-encnorm:1]
+    python studies/vae_fit.py [--runs sum-encnorm:8,sum-encnorm:1]
 """
 
 from __future__ import annotations

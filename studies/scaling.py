@@ -16,9 +16,9 @@ initialisation are not counted). Times are the best of repeats within a
 short budget per point. ``fit`` gives the log-log slope of time per call against the axis
 over all points and over the upper half (the asymptotic growth: 1 = linear).
 
-    python -m benchmarks.scaling                 # everything (~5-10 minutes on 2 busy cores)
-    python -m benchmarks.scaling --quick         # small sizes, a smoke check
-    python -m benchmarks.scaling --only elbo:M belief:B
+    python -m studies.scaling                 # everything (~5-10 minutes on 2 busy cores)
+    python -m studies.scaling --quick         # small sizes, a smoke check
+    python -m studies.scaling --only elbo:M belief:B
 """
 
 from __future__ import annotations
@@ -297,7 +297,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--only", nargs="*", default=None, help="piece:axis[:variant] ...")
     parser.add_argument("--budget", type=float, default=0.3, help="seconds of repeats per point")
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "scaling.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "studies" / "scaling.json")
     parser.add_argument("--plot", type=Path, default=ROOT / "docs" / "figures" / "scaling.png")
     parser.add_argument("--worker", nargs=4, metavar=("PIECE", "AXIS", "VARIANT", "VALUES"))
     args = parser.parse_args(argv)
@@ -316,7 +316,7 @@ def main(argv: list[str] | None = None) -> dict:
             values = [v for v in values if v <= QUICK[axis]]
         print(f"-- {name}: {values}", flush=True)
         start = time.perf_counter()
-        cmd = [sys.executable, "-m", "benchmarks.scaling", "--budget", str(args.budget)]
+        cmd = [sys.executable, "-m", "studies.scaling", "--budget", str(args.budget)]
         cmd += ["--worker", piece, axis, variant or "", ",".join(map(str, values))]
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
         out = subprocess.run(cmd, check=True, env=env, cwd=ROOT, capture_output=True, text=True)

@@ -10,7 +10,7 @@ The largest soft value any policy can reach in the simulation is printed beside 
 reward ≤ 0, the penalty bonus ≤ κ̃·max(−û) (û's last layer reads tanh units), and the entropy
 bonus ≤ α·log(width of the action box) per step.
 
-    python -m benchmarks.critic_replay --task pendulum --seed 3 \
+    python -m studies.critic_replay --task pendulum --seed 3 \
         --run-dir runs/joint/pendulum/seed3 --snapshot it2_snapshot.pt --out replay.json
 
 Without the snapshot file the script makes it: it reruns the run's phases up to
