@@ -9,9 +9,8 @@ last, paired on the same evaluation tasks) to ``results/<study>/<task>/joint_see
 ``<runs>/bounds[/paper]/<task>/seed<k>/bounds.json`` (the oracle, recipes/bounds.py) to
 ``results[/paper]/<task>/bounds_seed<k>.json`` (a study without its own uses ``results/<task>``'s);
 ``<runs>/policy_evaluation[/<study>]/pendulum/seed<k>`` (Sect. V-A) to
-``results/<study>/pendulum/policy_evaluation_seed<k>.json``. The runs recorded directly in
-``results/<task>/`` were made before the monotone MM loop; they are reported last, as
-superseded.
+``results/<study>/pendulum/policy_evaluation_seed<k>.json``. The runs in
+``results/superseded/<task>/`` were made before the monotone MM loop; they are reported last.
 
 The tables are made from ``results/`` (runs recorded there earlier count even when their run
 directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``,
@@ -42,8 +41,8 @@ SHIFT = "shift_"
 """Covariate-shift regimes: the study directories whose name starts with this."""
 DEFAULT = "default"
 """The study of ``preset=default`` runs (their run directories name no study)."""
-SUPERSEDED = ""
-"""Runs recorded directly in ``results/<task>/``: made before the monotone MM loop."""
+SUPERSEDED = "superseded"
+"""The study of the runs made before the monotone MM loop (``results/superseded/<task>/``)."""
 SUPERSEDED_NOTE = (
     "Superseded: made at the defaults of b9dc89a (joint runs) and 0d80c14 (policy evaluation),"
     " before the monotone MM loop, SAC angle features and episode occupancy data"
@@ -87,7 +86,7 @@ SUMMARY_COLUMNS = (
 SEED_COLUMNS = (
     *("task", "seed", "two-stage", "joint", "paired", "verdict", "model return MAE it1 / it2"),
     *("model return bias it1 / it2", "MM step: model + policy = iteration", "κ̃ it1 / it2"),
-    *("wall / thread time (min)", "CPU"),
+    *("wall / thread time (min)", "CPU", "commit"),
 )
 POLICY_COLUMNS = (
     *("seed", "return MAE, standard VI", "return MAE, IW-VI", "RMSE standard / IW"),
@@ -106,7 +105,8 @@ TABLE1_LEGEND = [
     "what was kept (new: the new agent; same policy: the phase returned its warm start; kept:",
     "the previous agent; policy: an older run that recorded only the policy step). Wall /",
     "thread time: the phases' sum (thread time leaves out pauses; resumed: a phase resumed from",
-    "a checkpoint inside it counts only its last part). CPU: what the phases ran on. —: absent.",
+    "a checkpoint inside it counts only its last part). CPU: what the phases ran on. Commit:",
+    "the code's commit at the run's start (results.json, provenance). —: absent.",
 ]
 
 
@@ -327,8 +327,34 @@ def _seed_row(task: str, seed: int, r: dict) -> str:
     return (
         f"| {task} | {seed} | {fmt(r['two_stage_return'])} | {fmt(r['joint_return'])} | "
         f"{fmt(p['mean'], p['stderr'], signed=True)} | {seed_verdict(r)} | "
-        f"{mae} | {bias} | {mm} | {kappas} | {_time_cell(r)} | {_machine_cell(r)} |"
+        f"{mae} | {bias} | {mm} | {kappas} | {_time_cell(r)} | {_machine_cell(r)} | "
+        f"{commit_cell(r)} |"
     )
+
+
+def commit_cell(result: dict) -> str:
+    """The commit the run started at (``+dirty`` if tracked files differed from it; ``,
+    resumed at`` the later commits), or — for a run that predates the record.
+
+    Example:
+        >>> commit_cell({"provenance": {"commit": "0123456789ab", "dirty": True,
+        ...     "resumes": [{"commit": "fedcba987654", "dirty": False}]}})
+        '0123456+dirty, resumed at fedcba9'
+        >>> commit_cell({})
+        '—'
+    """
+    provenance = result.get("provenance")
+    if not provenance or provenance.get("commit") is None:
+        return "—"
+
+    def short(start: dict) -> str:
+        return start["commit"][:7] + ("+dirty" if start.get("dirty") else "")
+
+    later = dict.fromkeys(
+        short(r) for r in provenance.get("resumes", []) if r.get("commit") is not None
+    )
+    later.pop(short(provenance), None)
+    return short(provenance) + (f", resumed at {', '.join(later)}" if later else "")
 
 
 def _counts(rows: list[tuple[int, dict]]) -> tuple[int, int, int]:

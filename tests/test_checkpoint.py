@@ -16,20 +16,10 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import Payload, assert_same_results, make_trainer, tiny_config
+from iwvi.trainers import checkpoint as checkpoint_module
 from iwvi.trainers import trainer as trainer_module
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from test_reliability import assert_same_results
-from test_trainer import make_trainer, tiny_config
-
-
-class Payload:
-    """Unpickling this creates ``marker``: what a planted file would do to whoever opens it."""
-
-    def __init__(self, marker):
-        self.marker = str(marker)
-
-    def __reduce__(self):
-        return (open, (self.marker, "w"))
 
 
 def planted_bytes(marker) -> bytes:
@@ -112,44 +102,81 @@ def _fork(child) -> int:
     return pid
 
 
-def test_kill_9_at_random_instants_while_writing_leaves_the_previous_or_the_new(tmp_path):
+class _HalfWritten:
+    """A file whose ``write`` writes the first ``keep`` bytes, then kills the process."""
+
+    def __init__(self, file, keep: int) -> None:
+        self.file, self.keep = file, keep
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.file.close()
+
+    def write(self, data: bytes) -> int:
+        self.file.write(data[: self.keep])
+        self.file.flush()
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    def __getattr__(self, name):
+        return getattr(self.file, name)
+
+
+def _killed_while_saving(path, stage: str, keep: int = 0) -> None:
+    """In a child process: ``save_checkpoint({"step": 1})`` over ``path``, SIGKILLed at
+    ``stage`` of the atomic write (inside the data write after ``keep`` bytes, at the file's
+    fsync, just before the rename, or just after it)."""
+    module = checkpoint_module
+
+    def kill(*args):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    def child():
+        if stage == "write":
+            real_open = open
+            module.open = lambda *a, **k: _HalfWritten(real_open(*a, **k), keep)
+        elif stage == "fsync":
+            module.os.fsync = kill
+        elif stage == "before_rename":
+            module.os.replace = kill
+        elif stage == "after_rename":
+            real_replace = os.replace
+
+            def replace_then_kill(*args):
+                real_replace(*args)
+                kill()
+
+            module.os.replace = replace_then_kill
+        save_checkpoint({"step": 1, "w": torch.ones(500_000)}, path)
+
+    pid = _fork(child)
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL, stage
+
+
+@pytest.mark.parametrize(
+    ("stage", "keep", "expected"),
+    [
+        *(("write", keep, 0) for keep in (0, 7, 100, 1_000_000)),
+        ("fsync", 0, 0),
+        ("before_rename", 0, 0),
+        ("after_rename", 0, 1),
+    ],
+)
+def test_kill_9_inside_each_stage_of_a_write_leaves_the_previous_or_the_new(
+    stage, keep, expected, tmp_path
+):
     path = tmp_path / "checkpoint.pt"
-    weights = torch.randn(500_000)  # 2 MB: a kill lands inside serialising, writing or syncing
-    read_end, write_end = os.pipe()
-
-    def writer():
-        os.close(read_end)
-        for step in range(1, 1_000_000):
-            os.write(write_end, f"start {step}\n".encode())
-            save_checkpoint({"step": step, "w": weights + step}, path)
-            os.write(write_end, f"done {step}\n".encode())
-
+    weights = torch.zeros(500_000)  # 2 MB
     save_checkpoint({"step": 0, "w": weights}, path)
-    rng = random.Random(0)
-    mid_write = 0
-    for _ in range(20):
-        pid = _fork(writer)
-        time.sleep(rng.uniform(0.005, 0.15))
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
-        os.set_blocking(read_end, False)
-        try:
-            log = os.read(read_end, 1 << 20).decode().split()
-        except BlockingIOError:
-            log = []
-        events = list(zip(log[::2], log[1::2], strict=False))  # a kill may cut the last line
-        started = [int(s) for kind, s in events if kind == "start" and s.isdigit()]
-        done = [int(s) for kind, s in events if kind == "done" and s.isdigit()]
-        state = load_checkpoint(path)  # never a refusal
-        step = state["step"]
-        if started:
-            last_done = done[-1] if done else 0
-            assert step in (last_done, started[-1]), (step, last_done, started[-1])
-            mid_write += started[-1] != last_done
-        assert torch.equal(state["w"], weights + step)
-        save_checkpoint({"step": 0, "w": weights}, path)  # the next try starts from step 0
+    _killed_while_saving(path, stage, keep)
+    state = load_checkpoint(path)  # never a refusal
+    assert state["step"] == expected
+    assert torch.equal(state["w"], weights + expected)
     assert not list(tmp_path.glob("*.sha256"))
-    assert mid_write >= 15, mid_write  # most kills landed inside save_checkpoint
+    save_checkpoint({"step": 2, "w": weights}, path)  # a later save replaces a stale .tmp
+    assert load_checkpoint(path)["step"] == 2 and not (tmp_path / "checkpoint.pt.tmp").exists()
 
 
 @pytest.mark.slow

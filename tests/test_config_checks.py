@@ -6,13 +6,12 @@ import re
 
 import pytest
 
+from conftest import TINY_OVERRIDES, compose_joint
 from iwvi.config.hydra import to_run_config
 from iwvi.config_checks import check_device, check_run_config
 from iwvi.data import collect_offline_dataset, save_dataset
 from iwvi.tasks import ViscousPendulum
 from joint_opt import run as run_recipe
-from test_dataset_safety import compose_joint
-from test_trainer import TINY_OVERRIDES
 
 CASES = {
     "+key typo": (

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shlex
 import struct
 import subprocess
 import sys
@@ -16,6 +15,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from conftest import REPO, page_command, page_files
 from iwvi.config import RunConfig, task_family
 from iwvi.tasks import (
     CartpoleSwingUp,
@@ -34,7 +34,6 @@ from iwvi.tasks import (
 )
 from iwvi.utils import SafeLogger, make_logger
 
-REPO = Path(__file__).resolve().parents[1]
 PAGE = REPO / "docs" / "tutorials" / "main-job.md"
 
 
@@ -279,21 +278,6 @@ def test_summary_scalars_go_to_the_wandb_summary_and_resumes_keep_the_run_id(tmp
     assert (tmp_path / "wandb" / "run_id").read_text().strip() == fresh.experiment.id
 
 
-# -- the main job, as a user runs it ------------------------------------------------------------
-def page_files(page: Path = PAGE) -> dict[str, str]:
-    """``{file name: code}`` of the page's ```py title="NAME" blocks."""
-    pattern = re.compile(r'^```py title="([\w.]+)"\n(.*?)^```$', re.M | re.S)
-    return dict(pattern.findall(page.read_text()))
-
-
-def page_command(page: Path = PAGE) -> list[str]:
-    """The arguments of the page's ``recipes/joint_opt.py`` command."""
-    text = page.read_text().replace("\\\n", " ")
-    line = next(line for line in text.splitlines() if "/recipes/joint_opt.py task=" in line)
-    words = shlex.split(line)
-    return words[words.index(next(w for w in words if w.endswith("recipes/joint_opt.py"))) + 1 :]
-
-
 def read_wandb_records(path: Path):
     """``(kind, {key: value})`` of every history and summary record of an offline ``.wandb``
     file, and ``("run", {"id": ...})`` (leveldb-log framing: 32 KiB blocks, 7-byte headers)."""
@@ -331,7 +315,7 @@ def fault_injection_path() -> str:
 
 @pytest.mark.slow
 def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
-    files = page_files()
+    files = page_files(PAGE)
     assert set(files) == {"puck.py", "make_puck_data.py"}
     for name, code in files.items():
         (tmp_path / name).write_text(code)
@@ -346,7 +330,7 @@ def test_a_family_in_a_file_of_ours_runs_through_the_main_job(tmp_path):
     assert made.returncode == 0, made.stderr
     assert "RandomSign" in made.stdout and (tmp_path / "puck_data").is_dir()
 
-    job = [str(REPO / "recipes" / "joint_opt.py"), *page_command()]
+    job = [str(REPO / "recipes" / "joint_opt.py"), *page_command(PAGE)]
     assert "task=custom" in job and "family=puck:WindyPuck" in job and "data.path=puck_data" in job
     kill = {"IWVI_KILL_AT": "post_planning:it2/planning", "PYTHONPATH": fault_injection_path()}
     killed = run(*job, "hooks=[fault_injection:register_kill_switch]", env={**env, **kill})

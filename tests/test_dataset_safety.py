@@ -12,20 +12,11 @@ import signal
 import time
 
 import pytest
-from hydra import compose, initialize_config_dir
 
+from conftest import TINY_OVERRIDES, Payload, compose_joint
 from iwvi.data import DatasetError, collect_offline_dataset, load_dataset, save_dataset
 from iwvi.tasks import ViscousPendulum
 from joint_opt import run as run_recipe
-from test_checkpoint import Payload
-from test_reliability import CONFIG_DIR
-from test_trainer import TINY_OVERRIDES
-
-
-def compose_joint(*overrides: str):
-    """The joint_opt recipe's config with ``overrides``, as the command line would give it."""
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose("joint_opt", overrides=list(overrides))
 
 
 @pytest.fixture(scope="module")

@@ -10,6 +10,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from conftest import tiny_config
 from iwvi.data import collect_offline_dataset
 from iwvi.envs import SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
@@ -17,7 +18,6 @@ from iwvi.models.belief import GridBelief
 from iwvi.planning import SACConfig, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum, make_family
 from iwvi.trainers import RunContext, Trainer, make_run_state, programs
-from test_trainer import tiny_config
 
 cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 

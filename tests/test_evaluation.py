@@ -3,13 +3,13 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import RandomPolicy, check_env_specs
 
+from conftest import TINY_ORACLE_SAC
 from iwvi.data import collect_offline_dataset
 from iwvi.envs import BeliefTransform
 from iwvi.evaluation import discounted_returns, evaluate_in_real_bamdp, make_evaluation_env
 from iwvi.evaluation.controllers import PendulumSwingUp, pendulum_swing_up_policy
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
-from iwvi.planning import SACConfig
 from iwvi.tasks import ViscousPendulum
 
 
@@ -126,13 +126,3 @@ def test_an_interrupted_oracle_resumes_from_its_last_checkpoint():
     resumed = train_oracle(family, sac, False, objective=objective, resume=saved[0])
     assert saved[0]["planner"]["transitions"] == 48
     assert resumed.transitions == 96 and [c.transitions for c in resumed.checks] == [32, 64, 96]
-
-
-TINY_ORACLE_SAC = SACConfig(
-    hidden=(16, 16),
-    batch_size=16,
-    warmup_transitions=16,
-    total_transitions=96,
-    num_envs=4,
-    check_every=32,
-)

@@ -5,9 +5,9 @@ the policy step does not lower it (``"policy"``); a kept agent acts exactly as b
 
 import torch
 
+from conftest import make_trainer, tiny_config
 from iwvi.trainers import programs
 from iwvi.trainers.phases import Plan
-from test_trainer import make_trainer, tiny_config
 
 
 class ReturnsPolicy:

@@ -14,6 +14,8 @@ import torch
 from gymnasium.utils.env_checker import check_env
 from torchrl.envs.utils import check_env_specs
 
+from conftest import REPO, assert_same_results, kill_env, page_command, page_files
+
 pytest.importorskip("mujoco")
 
 import fault_injection
@@ -21,8 +23,6 @@ from iwvi.tasks import TaskFamilyEnv, make_family
 from iwvi.tasks.laws import LogUniform
 from iwvi.tasks.mujoco import FieldScale, HalfCheetahMassDamping, MujocoFamily
 from iwvi.trainers.checkpoint import load_checkpoint
-from test_custom_family import page_command, page_files
-from test_reliability import REPO, _kill_env, assert_same_results
 
 
 @pytest.fixture(scope="module")
@@ -146,13 +146,13 @@ def test_the_main_job_on_halfcheetah_survives_a_kill_9_and_resumes(tmp_path):
         ]
 
     reference = tmp_path / "reference"
-    subprocess.run(command(reference), env=_kill_env(), check=True, capture_output=True)
+    subprocess.run(command(reference), env=kill_env(), check=True, capture_output=True)
     killed_dir = tmp_path / "killed"
     kill_at = {fault_injection.KILL_AT_ENV: "post_planning:it2/planning"}
-    killed = subprocess.run(command(killed_dir), env=_kill_env(**kill_at), capture_output=True)
+    killed = subprocess.run(command(killed_dir), env=kill_env(**kill_at), capture_output=True)
     assert killed.returncode == -signal.SIGKILL
     assert load_checkpoint(killed_dir / "checkpoint.pt")["completed"] > 0
-    resumed = subprocess.run(command(killed_dir), env=_kill_env(), capture_output=True, text=True)
+    resumed = subprocess.run(command(killed_dir), env=kill_env(), capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     results = json.loads((killed_dir / "results.json").read_text())
     assert_same_results(results, json.loads((reference / "results.json").read_text()))

@@ -4,12 +4,12 @@ members only (a planner of this file's own, a random search over linear policies
 import torch
 from tensordict.nn import TensorDictModule
 
+from conftest import tiny_config
 from iwvi.data import collect_offline_dataset
 from iwvi.planning import Planner, SACConfig, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, make_family
 from iwvi.trainers import RunContext, Trainer, make_run_state, programs
 from iwvi.trainers.context import POLICY_OBS_KEYS
-from test_trainer import tiny_config
 
 
 class LinearController(torch.nn.Module):

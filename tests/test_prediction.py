@@ -3,19 +3,17 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
 
+from conftest import REPO
 from iwvi.evaluation import discounted_returns
 from iwvi.evaluation.controllers import PendulumSwingUp, pendulum_swing_up_policy
 from iwvi.evaluation.prediction import predict_behaviour
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.tasks import ViscousPendulum
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _predict(samples=3, steps=20, seed=0, **kwargs):

@@ -9,8 +9,8 @@ import sys
 import yaml
 from hydra import compose, initialize_config_dir
 
+from conftest import REPO
 from iwvi.config.hydra import to_run_config
-from test_trainer import REPO
 
 PRESETS = REPO / "recipes" / "config" / "preset"
 

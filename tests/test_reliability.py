@@ -29,6 +29,16 @@ from tensordict import LazyStackedTensorDict, TensorDict
 from torchrl.envs.utils import RandomPolicy
 
 import fault_injection
+from conftest import (
+    CONFIG_DIR,
+    REPO,
+    TINY_OVERRIDES,
+    Interrupt,
+    assert_same_results,
+    kill_env,
+    make_trainer,
+    tiny_config,
+)
 from iwvi.config import (
     BoundsConfig,
     DataConfig,
@@ -54,31 +64,6 @@ from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint
 from iwvi.trainers.fitting import EarlyStoppedFitter
 from iwvi.trainers.run_dir import prepare_run_dir
 from joint_opt import run as run_recipe
-from test_trainer import REPO, TINY_OVERRIDES, Interrupt, make_trainer, tiny_config
-
-CONFIG_DIR = str(REPO / "recipes" / "config")
-TIMING_KEYS = {
-    *("seconds", "cpu_seconds", "fit_seconds", "total_seconds", "total_cpu_seconds"),
-    "peak_rss_mb",
-    "provenance",  # when, where and from which command each start ran
-}
-
-
-def without_timings(value):
-    """``value`` with every wall-clock entry removed (all else must match exactly)."""
-    if isinstance(value, dict):
-        return {k: without_timings(v) for k, v in value.items() if k not in TIMING_KEYS}
-    if isinstance(value, list):
-        return [without_timings(v) for v in value]
-    return value
-
-
-def assert_same_results(a: dict, b: dict) -> None:
-    """Bit-identical results but for the timings (NaN, e.g. no finished episode, equals NaN)."""
-    a, b = without_timings(a), without_timings(b)
-    assert a.keys() == b.keys()
-    for key in a:
-        assert json.dumps(a[key], sort_keys=True) == json.dumps(b[key], sort_keys=True), key
 
 
 # -- 1. bad input: datasets ------------------------------------------------------------------
@@ -647,19 +632,10 @@ def _recipe_cmd(run_dir):
     ]
 
 
-def _kill_env(**extra: str) -> dict[str, str]:
-    """The environment of a recipe run that can import tests/fault_injection.py."""
-    path = os.pathsep.join(filter(None, [str(REPO / "tests"), os.environ.get("PYTHONPATH")]))
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": path, **extra}
-    if fault_injection.KILL_AT_ENV not in extra:
-        env.pop(fault_injection.KILL_AT_ENV, None)
-    return env
-
-
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("uninterrupted")
-    subprocess.run(_recipe_cmd(run_dir), env=_kill_env(), check=True, capture_output=True)
+    subprocess.run(_recipe_cmd(run_dir), env=kill_env(), check=True, capture_output=True)
     return json.loads((run_dir / "results.json").read_text())
 
 
@@ -670,12 +646,12 @@ def test_kill_9_in_every_phase_type_then_the_same_command_resumes(
 ):
     cmd = _recipe_cmd(tmp_path)
     kill_at = {fault_injection.KILL_AT_ENV: f"{point}:{phase}"}
-    killed = subprocess.run(cmd, env=_kill_env(**kill_at), capture_output=True)
+    killed = subprocess.run(cmd, env=kill_env(**kill_at), capture_output=True)
     assert killed.returncode == -signal.SIGKILL
     state = load_checkpoint(tmp_path / "checkpoint.pt")
     assert state["phase_names"][state["completed"]] == phase  # killed inside it, before its save
     assert not (tmp_path / "results.json").exists()
-    resumed = subprocess.run(cmd, env=_kill_env(), capture_output=True, text=True)
+    resumed = subprocess.run(cmd, env=kill_env(), capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     done = re.findall(r"\[\d+/\d+\] (\S+) done", resumed.stderr)
     assert done == state["phase_names"][state["completed"] :]  # every later phase ran, once

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from conftest import REPO
 
 
 @pytest.fixture(scope="module")
@@ -219,10 +219,10 @@ def test_runs_from_before_the_mm_loop_are_reported_last_as_superseded(report, tm
     runs, results, doc = tmp_path / "runs", tmp_path / "res", tmp_path / "r.md"
     _write(runs / "joint" / "pendulum" / "seed1", _run(-10.0, -9.0, 1.0))  # a current run
     for seed, paired in ((0, -2.0), (3, -0.5)):  # recorded before the MM loop
-        path = results / "pendulum" / f"joint_seed{seed}.json"
+        path = results / "superseded" / "pendulum" / f"joint_seed{seed}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(_run(-10.0, -10.0 + paired, paired)))
-    (results / "pendulum" / "policy_evaluation_seed0.json").write_text(
+    (results / "superseded" / "pendulum" / "policy_evaluation_seed0.json").write_text(
         json.dumps(_policy_run(7.0, 8.0))
     )
     report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
@@ -378,11 +378,11 @@ def test_the_seed_row_names_the_cpu_and_thread_time_and_marks_a_resumed_run(repo
     run = _run(-20.0, -19.0, 1.0) | {"total_seconds": 6000.0, "total_cpu_seconds": 4800.0}
     run["phases"] = {"it1/vae": {"machine": epyc}, "it1/planning": {"machine": xeon}}
     row = report._seed_row("cartpole", 3, run)
-    assert row.endswith("| 100.0 / 80.0 | EPYC (no native bf16); Xeon (native bf16) |")
+    assert row.endswith("| 100.0 / 80.0 | EPYC (no native bf16); Xeon (native bf16) | — |")
     run["phases"]["it1/planning"]["resumed_at"] = [40000]
     assert "| 100.0 / 80.0 (resumed) |" in report._seed_row("cartpole", 3, run)
     older = _run(-20.0, -19.0, 1.0)  # before phases recorded their machine and thread time
-    assert report._seed_row("cartpole", 3, older).endswith("| 10.0 / — | — |")
+    assert report._seed_row("cartpole", 3, older).endswith("| 10.0 / — | — | — |")
 
 
 def test_a_run_that_returned_the_two_stage_policy_is_a_tie_whatever_its_stderr(report, tmp_path):

@@ -5,11 +5,10 @@ import dataclasses
 import pytest
 import torch
 
+from conftest import TINY_ORACLE_SAC, make_trainer, tiny_config
 from iwvi.planning import ObjectiveEstimator, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
-from test_evaluation import TINY_ORACLE_SAC
-from test_trainer import make_trainer, tiny_config
 
 SAC = dataclasses.replace(TINY_ORACLE_SAC, check_every=16)
 

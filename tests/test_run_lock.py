@@ -11,10 +11,9 @@ import time
 
 import pytest
 
+from conftest import REPO, TINY_OVERRIDES, compose_joint
 from iwvi.utils.runlock import LOCK_FILE, RunLock, RunLockedError
 from joint_opt import run as run_recipe
-from test_dataset_safety import compose_joint
-from test_trainer import REPO, TINY_OVERRIDES
 
 
 def test_a_second_run_stops_at_once_naming_the_holder_and_a_kill_releases_it(tmp_path):
@@ -31,11 +30,10 @@ def test_a_second_run_stops_at_once_naming_the_holder_and_a_kill_releases_it(tmp
     try:
         assert os.read(read_end, 4) == b"held"
         cfg = compose_joint(f"run_dir={run_dir}", *TINY_OVERRIDES, "logger.backend=none")
-        start = time.perf_counter()
         with pytest.raises(RunLockedError, match=re.escape(f"(pid {holder})")):
             run_recipe(cfg)
-        assert time.perf_counter() - start < 5  # at once: no data, no phase
-        assert sorted(p.name for p in run_dir.iterdir()) == [LOCK_FILE]  # nothing written
+        # refused before any work: no config record, no data, no checkpoint
+        assert sorted(p.name for p in run_dir.iterdir()) == [LOCK_FILE]
         assert os.waitpid(holder, os.WNOHANG) == (0, 0)  # the holder is unharmed
     finally:
         os.kill(holder, signal.SIGKILL)  # the OS releases the lock

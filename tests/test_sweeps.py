@@ -26,10 +26,9 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
+from conftest import REPO, TINY_OVERRIDES
 from iwvi.utils.threads import available_cores
-from test_trainer import TINY_OVERRIDES
 
-REPO = Path(__file__).resolve().parents[1]
 SEEDS = (0, 1)
 THREADS = re.compile(
     r"threads=(\S+): (\d+) for the SAC updates, (\d+) for everything else.*"

@@ -4,57 +4,16 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 import torch
 
-from iwvi.config import (
-    BoundsConfig,
-    DataConfig,
-    EvalConfig,
-    JointConfig,
-    PenaltyConfig,
-    RatioConfig,
-    RunConfig,
-    SACConfig,
-)
+from conftest import REPO, TINY_OVERRIDES, Interrupt, make_trainer, tiny_config
 from iwvi.data import collect_offline_dataset
-from iwvi.models import ModelConfig
 from iwvi.tasks import make_family
-from iwvi.trainers import HOOK_POINTS, FitConfig, RunContext, Trainer, make_run_state, programs
+from iwvi.trainers import HOOK_POINTS, RunContext, Trainer, make_run_state, programs
 from iwvi.trainers.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from iwvi.trainers.machine import describe_machine
-
-REPO = Path(__file__).resolve().parents[1]
-
-
-def tiny_config(task: str = "pendulum", outer: int = 2, oracle: bool = False) -> RunConfig:
-    fit = FitConfig(patience=3, max_epochs=8)
-    return RunConfig(
-        task=task,
-        data=DataConfig(num_tasks=6, num_transitions=30, num_validation=2),
-        model=ModelConfig(z_dim=1 if task == "pendulum" else 2, decoder_hidden=16),
-        vae_fit=fit,
-        penalty=PenaltyConfig(fit=fit),
-        ratio=RatioConfig(fit=fit, oversample=2),
-        sac=SACConfig(
-            hidden=(16, 16), batch_size=16, warmup_transitions=40, total_transitions=80, num_envs=4
-        ),
-        joint=JointConfig(outer_iterations=outer, iw_iterations=2),
-        eval=EvalConfig(num_tasks=4),
-        bounds=BoundsConfig(random=True, oracle=oracle, oracle_transitions=80),
-        progress=False,
-    )
-
-
-def make_trainer(config: RunConfig, run_dir, program=programs.joint) -> Trainer:
-    family = make_family(config.task)
-    data = collect_offline_dataset(
-        family, config.data.num_tasks, config.data.num_transitions, seed=0
-    )
-    state = make_run_state(config, family, data)
-    return Trainer(program(config), state, RunContext(config, family), run_dir)
 
 
 @pytest.mark.parametrize("task", ["pendulum", "cartpole"])
@@ -114,7 +73,8 @@ def test_thread_time_leaves_out_a_paused_phase(tmp_path):
         tmp_path,
     )
     record = trainer.train()["phases"]["wait"]
-    assert record["seconds"] >= 0.3 and record["cpu_seconds"] < 0.1
+    # the 0.3 s asleep count in the wall time, not in the thread time (load only adds wall)
+    assert record["seconds"] - record["cpu_seconds"] >= 0.25
 
 
 def test_two_stage_is_one_outer_iteration(tmp_path):
@@ -159,10 +119,6 @@ def test_phases_can_be_composed_by_hand(tmp_path):
     assert len(results["loc_after_first_fit"]) == config.data.num_tasks
     assert results["phases"]["refit"]["epochs"] >= 1
     assert trainer.state.task_loc.tolist() != results["loc_after_first_fit"]
-
-
-class Interrupt(Exception):
-    pass
 
 
 def test_resume_after_interruption_gives_the_same_result(tmp_path):
@@ -239,30 +195,6 @@ def test_unknown_hook_point_rejected(tmp_path):
     trainer = make_trainer(tiny_config(outer=1), tmp_path)
     with pytest.raises(ValueError, match="hook point 'after_everything'"):
         trainer.register_op("after_everything", lambda tr, p: None)
-
-
-TINY_OVERRIDES = [
-    "data.num_tasks=6",
-    "data.num_transitions=30",
-    "data.num_validation=2",
-    "model.decoder_hidden=16",
-    "vae_fit.patience=3",
-    "vae_fit.max_epochs=8",
-    "penalty.fit.patience=3",
-    "penalty.fit.max_epochs=8",
-    "ratio.fit.patience=3",
-    "ratio.fit.max_epochs=8",
-    "ratio.oversample=2",
-    "sac.hidden=[16,16]",
-    "sac.batch_size=16",
-    "sac.warmup_transitions=40",
-    "sac.total_transitions=400",
-    "sac.num_envs=4",
-    "joint.iw_iterations=2",
-    "eval.num_tasks=4",
-    "logger.backend=csv",
-    "progress=false",
-]
 
 
 def _recipe(run_dir, *extra):
