@@ -6,6 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DOCS_STAMP := $(VENV)/.installed-docs
+SWEEP_STAMP := $(VENV)/.installed-sweep
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export WANDB_MODE ?= offline
@@ -19,6 +20,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[dev,wandb,mujoco]"
 	touch $(STAMP)
 
+# the Ray launcher (hydra-ray-launcher pins cloudpickle<3, so joblib drops to 1.5): only the
+# test command installs it, so that CI runs the multirun test on a local Ray cluster
+$(SWEEP_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[sweep]"
+	touch $(SWEEP_STAMP)
+
 $(DOCS_STAMP): $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[docs]"
 	touch $(DOCS_STAMP)
@@ -28,7 +35,7 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(BIN)/python recipes/joint_opt.py $(ARGS)
 
-test: $(STAMP)
+test: $(SWEEP_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

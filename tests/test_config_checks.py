@@ -87,3 +87,20 @@ def test_a_dataset_of_the_configured_sizes_passes(dataset_path, tmp_path):
 
 def test_a_cpu_device_is_accepted_in_every_spelling():
     assert {check_device(d).type for d in ("cpu", "cpu:0")} == {"cpu"}
+
+
+@pytest.mark.slow
+def test_a_dataset_without_the_true_parameters_runs_through_the_main_job(tmp_path):
+    data = collect_offline_dataset(ViscousPendulum(), num_tasks=6, num_transitions=30, seed=0)
+    path = save_dataset(data.exclude("task_params"), tmp_path / "no_params")
+    run_dir = tmp_path / "run"
+    overrides = [o for o in TINY_OVERRIDES if not o.startswith("sac.total_transitions")]
+    cfg = compose_joint(
+        f"run_dir={run_dir}", *overrides, "sac.total_transitions=120", f"data.path={path}"
+    )
+    results = run_recipe(cfg)
+    assert set(results["iterations"]) == {"1", "2"} and "joint_return" in results
+    # the analyses that need the truth are skipped, not failed
+    assert all("return_error" not in it for it in results["iterations"].values())
+    assert "encoder_spearman" not in results
+    assert (run_dir / "figures" / "it2_evaluation_trajectories.png").exists()

@@ -124,8 +124,8 @@ def _free_ports(count: int) -> list[int]:
 @pytest.mark.slow
 @pytest.mark.skipif(
     RAY_MISSING,
-    reason="ray / hydra-ray-launcher not installed: extra `sweep` (pip install -e .[sweep]); "
-    "CI installs dev only",
+    reason="ray / hydra-ray-launcher not installed: extra `sweep` (pip install -e .[sweep]; "
+    "make test installs it)",
 )
 def test_ray_multirun_on_a_local_cluster(tmp_path):
     port, client_port, dashboard_port, agent_port = _free_ports(4)
