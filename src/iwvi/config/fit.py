@@ -15,7 +15,7 @@ FIT_KEEP = ("best", "last")
 
 @dataclass
 class FitConfig:
-    """Optimisation settings of one early-stopped fit (defaults: the paper's appendix, experiment settings)."""
+    """Optimisation settings of one early-stopped fit (defaults: the paper's appendix)."""
 
     lr: float = 5e-4
     """Adam learning rate"""

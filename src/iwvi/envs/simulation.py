@@ -1,4 +1,5 @@
-"""The simulation BAMDP: a batched TorchRL env over the learned model (the paper's Sect. IV; docs/concepts.md, "The simulation BAMDP")."""
+"""The simulation BAMDP: a batched TorchRL env over the learned model (the paper's Sect. IV;
+docs/concepts.md, "The simulation BAMDP")."""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ class SimulationBAMDPEnv(EnvBase):
     ``penalty_coef × (penalty − penalty_shift)`` (when a penalty module is plugged in),
     updates the belief with the simulated transition, and truncates at the horizon. A state
     that leaves ``state_bound`` is clipped, ends the episode (``terminated``) and pays
-    ``divergence_reward`` (eq. 13; docs/concepts.md, "The penalty"): as its reward (``divergence_mode="set"``) or added to
+    ``divergence_reward`` (the authors' divergence rule): as its reward
+    (``divergence_mode="set"``) or added to
     the step's penalised reward (``"add"``, the authors' code).
 
     All per-env state — the task index, ``z``, the task's encoding ``(μ_m, log σ²_m)``, the
@@ -129,7 +131,7 @@ class SimulationBAMDPEnv(EnvBase):
         self._make_specs()
 
     def divergence_counts(self) -> dict[str, int]:
-        """Sub-env steps so far that diverged (eq. 13; docs/concepts.md, "The penalty": clipped, ended, punished), and those
+        """Sub-env steps so far that diverged (clipped, ended, punished), and those
         among them whose model prediction was not finite (NaN/inf: the state is kept)."""
         return {"diverged": int(self._diverged_steps), "non_finite": int(self._nonfinite_steps)}
 
@@ -247,6 +249,7 @@ class SimulationBAMDPEnv(EnvBase):
 
 
 def offline_state_bound(data: TensorDictBase, factor: float = 2.0) -> torch.Tensor:
-    """``factor`` × the largest ``|s|`` per state dim over an offline dataset (eq. 13; docs/concepts.md, "The penalty")."""
+    """``factor`` × the largest ``|s|`` per state dim over an offline dataset (the bound of
+    the divergence rule)."""
     states = torch.cat((data["observation"], data["next", "observation"]), 1)
     return factor * states.abs().flatten(0, -2).max(0).values

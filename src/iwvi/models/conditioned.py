@@ -74,7 +74,8 @@ _TASK_KEYS = ("observation", "action", "z", "task_loc", "task_log_var")
 
 
 class PenaltyModel(TensorDictModule):
-    """û_{m,θ,z}(s, a): regression of the decoder's −log-likelihood (eq. 13; docs/concepts.md, "The penalty").
+    """û_{m,θ,z}(s, a): regression of the decoder's −log-likelihood (eq. 13; docs/concepts.md,
+    "The penalty").
 
     Reads ``(s, a, z, μ_m, log σ²_m)`` and writes ``out_key`` ``[..., 1]``.
     ``standardize_inputs=False`` feeds them raw (see :class:`ConditionedMLP`).

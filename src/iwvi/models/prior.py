@@ -1,6 +1,7 @@
 """Mixture priors β⁰ over the task latent: a Gaussian mixture and the VampPrior.
 
-β⁰ is the aggregate posterior ``(1/M) Σ_m q_φ(z | D_m)`` (docs/concepts.md, "Belief updates"). Its single-Gaussian
+β⁰ is the aggregate posterior ``(1/M) Σ_m q_φ(z | D_m)`` (docs/concepts.md, "Belief updates").
+Its single-Gaussian
 fit (:func:`~iwvi.models.aggregate_posterior_gaussian`) is the default; for many tasks the
 paper proposes the VampPrior (Tomczak & Welling, 2018): ``β⁰_K(z) = (1/K) Σ_k q_φ(z | u_k)``
 with ``K << M`` learned pseudo-input sets ``u_k`` passed through the frozen encoder.

@@ -1,4 +1,5 @@
-"""The penalty regression, h̃_min, the per-transition model loss and κ̃ (eq. 13, eq. 13; docs/concepts.md, "The penalty")."""
+"""The penalty regression, h̃_min, the per-transition model loss and κ̃ (eq. 13;
+docs/concepts.md, "The penalty")."""
 
 from __future__ import annotations
 
@@ -109,7 +110,8 @@ def kappa(
 
 
 class PenaltyLoss(LossModule):
-    """MSE of û(s, a, z, μ_m, log σ²_m) against ``−log P̂(Δs | s, a, z)``, ``z ~ q_m`` (eq. 13; docs/concepts.md, "The penalty").
+    """MSE of û(s, a, z, μ_m, log σ²_m) against ``−log P̂(Δs | s, a, z)``, ``z ~ q_m``
+    (eq. 13; docs/concepts.md, "The penalty").
 
     The decoder is frozen (no gradient reaches it). The input is an ``[M, N]`` dataset
     carrying ``task_loc``/``task_log_var`` ``[M, N, z_dim]`` (the tasks' encodings); one

@@ -1,4 +1,5 @@
-"""The unified objective J(π; model): a policy's penalised discounted return in an env (docs/concepts.md, "The MM loop").
+"""The unified objective J(π; model): a policy's penalised discounted return in an env
+(docs/concepts.md, "The MM loop").
 
 :class:`ObjectiveEstimator` runs one episode in each of the ``N`` sub-envs of a batched env
 (in the simulation BAMDP: the belief prior, a task per sub-env, ``z ~ q_m``, the penalised

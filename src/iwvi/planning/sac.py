@@ -14,7 +14,8 @@ Two update paths share the networks, the optimiser and ``SoftUpdate``: ``"saclos
 With an :class:`~iwvi.planning.ObjectiveEstimator`, a phase (one :meth:`SACPlanner.train`
 call) checks the objective J of its policy every ``config.check_every`` transitions and at
 its end (a warm-started phase checks its starting policy first) and returns the best checked
-iterate: its networks and Adam state are loaded back (docs/concepts.md, "The MM loop"). The checks use their own
+iterate: its networks and Adam state are loaded back (docs/concepts.md, "The MM loop"). The
+checks use their own
 random streams, so the training trajectory is the same with or without them.
 """
 

@@ -1,4 +1,4 @@
-"""The cart-pole swing-up family with per-task pole mass and length (the paper's appendix, experiment settings)."""
+"""The cart-pole swing-up family with per-task pole mass and length (the paper's appendix)."""
 
 from __future__ import annotations
 

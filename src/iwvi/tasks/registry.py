@@ -32,7 +32,7 @@ _OPTIONAL: dict[str, tuple[str, str]] = {
 }
 """Families that need an optional dependency: name → (import path, extra); imported on use."""
 
-# Settings of the authors' code where it departs from the paper's appendix (the paper's appendix, experiment settings).
+# Settings of the authors' code where it departs from the paper's appendix.
 _VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "pendulum": {"paper": {}, "ref": {}},
     "cartpole": {

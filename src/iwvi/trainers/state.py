@@ -78,7 +78,7 @@ class RunState:
     ratio: DensityRatioModel
     """ŵ, the density ratio d_sim^π / d_off"""
     state_bound: torch.Tensor
-    """per-dimension bound of simulated states (eq. 13; docs/concepts.md, "The penalty"'s divergence rule)"""
+    """per-dimension bound of simulated states (the divergence rule's bound)"""
     target_policy: TensorDictModuleBase | None = None
     """policy evaluation: the fixed policy whose behaviour the model is fitted for"""
     task_loc: torch.Tensor | None = None

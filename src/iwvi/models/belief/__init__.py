@@ -1,4 +1,5 @@
-"""The online belief over the task latent ``z`` (the augmented state of the BAMDP, docs/concepts.md, "Belief updates").
+"""The online belief over the task latent ``z`` (the augmented state of the BAMDP;
+docs/concepts.md, "Belief updates").
 
 After ``t`` steps of an episode the belief is the diagonal Gaussian ``q_b`` minimising
 

@@ -28,7 +28,8 @@ __all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"
 
 @dataclass(frozen=True)
 class FitPenaltyAndPrior(Phase):
-    """β⁰ of the current encodings, then û, h̃_min-based κ̃ (docs/concepts.md, "Belief updates" and "The penalty").
+    """β⁰ of the current encodings, then û, h̃_min-based κ̃ (docs/concepts.md, "Belief updates"
+    and "The penalty").
 
     Reads ``model`` (frozen), ``task_loc``, ``task_log_var``, ``h_min``, ``ratio_weight``;
     writes ``prior``, ``penalty``, ``kappa``. A VampPrior's fit is recorded as
