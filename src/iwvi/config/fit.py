@@ -6,11 +6,14 @@ from dataclasses import dataclass
 
 from iwvi.utils.checks import check_field
 
-__all__ = ["FIT_KEEP", "VAMP_FIT", "FitConfig"]
+__all__ = ["FIT_KEEP", "VALID_NOISE", "VAMP_FIT", "FitConfig"]
 
 
 FIT_KEEP = ("best", "last")
 """Which epoch's parameters an early-stopped fit returns."""
+
+VALID_NOISE = ("fixed", "fresh")
+"""The random numbers of a fit's validation loss: the same at every epoch, or new ones."""
 
 
 @dataclass
@@ -33,6 +36,9 @@ class FitConfig:
     keep: str = "best"
     """best: restore the best-scoring epoch's parameters; last: keep the final epoch's (the
     authors' code); early stopping decides when to stop either way"""
+    valid_noise: str = "fixed"
+    """fixed: the validation loss draws the same random numbers (z ~ q_m) at every epoch, so
+    epochs are compared on common noise; fresh: new ones each epoch (the authors' code)"""
 
     def __post_init__(self) -> None:
         for name in ("lr", "patience", "max_epochs"):
@@ -41,6 +47,7 @@ class FitConfig:
             check_field(self, "tasks_per_step", self.tasks_per_step >= 1, ">= 1 or None")
         check_field(self, "min_delta", self.min_delta >= 0, ">= 0")
         check_field(self, "keep", self.keep in FIT_KEEP, f"one of {FIT_KEEP}")
+        check_field(self, "valid_noise", self.valid_noise in VALID_NOISE, f"one of {VALID_NOISE}")
 
 
 VAMP_FIT = FitConfig(lr=1e-2, patience=50, max_epochs=1000, tasks_per_step=None)

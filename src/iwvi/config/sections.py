@@ -147,6 +147,18 @@ class PenaltyConfig:
     code) or kl (ν·KL, the paper's L of eq. 6); ν = joint.kl_weight"""
     standardize_inputs: bool = True
     """standardise û's inputs by the offline data's mean and std (false: raw, the authors')"""
+    model_loss_weighting: str = "per_task"
+    """how the importance weights ŵ enter ℓ̃ (for κ̃): per_task (eq. 6: a weighted mean of
+    each task's losses, then the mean over tasks), joint (one weighted mean over every
+    transition, which weights each task by its Σₙŵ) or unnormalised (the mean of ŵ·ℓ, the
+    authors' code)"""
+    conditioning: str = "task"
+    """what û reads besides (s, a, z) in the simulation: task (the task's encoding
+    (μ_m, log σ²_m), as it was fitted) or belief (the online belief (μ_b, log σ²_b), the
+    authors' code)"""
+    h_min_z: str = "mean"
+    """the z of h̃_min: mean (z = μ_m, as eq. 13 reads) or sample (one z ~ q_m per task, the
+    authors' code)"""
 
     def __post_init__(self) -> None:
         check_field(self, "c", self.c >= 0, ">= 0")
@@ -155,6 +167,20 @@ class PenaltyConfig:
         check_field(self, "divergence_mode", self.divergence_mode in modes, f"one of {modes}")
         kls = ("none", "kl_over_n", "kl")
         check_field(self, "model_loss_kl", self.model_loss_kl in kls, f"one of {kls}")
+        weightings = ("per_task", "joint", "unnormalised")
+        check_field(
+            self,
+            "model_loss_weighting",
+            self.model_loss_weighting in weightings,
+            f"one of {weightings}",
+        )
+        conditionings = ("task", "belief")
+        check_field(
+            self, "conditioning", self.conditioning in conditionings, f"one of {conditionings}"
+        )
+        check_field(
+            self, "h_min_z", self.h_min_z in ("mean", "sample"), "one of ('mean', 'sample')"
+        )
 
 
 @dataclass
@@ -176,11 +202,17 @@ class RatioConfig:
     sub-env, restarts included: biased towards early steps)"""
     occupancy_envs: int | None = None
     """sub-envs per task of the episodes scheme (None: oversample)"""
+    first_start: str = "initial_law"
+    """where each task's first simulated episode starts (the first sub-env of each task):
+    initial_law (the family's, as every later episode) or rest (the family's rest_state, e.g.
+    the pendulum hanging still at (π, 0), the authors' code)"""
     standardize_inputs: bool = True
     """standardise ŵ's inputs by the offline data's mean and std (false: raw, the authors')"""
 
     def __post_init__(self) -> None:
         check_field(self, "oversample", self.oversample >= 1, ">= 1")
+        starts = ("initial_law", "rest")
+        check_field(self, "first_start", self.first_start in starts, f"one of {starts}")
         schemes = ("window", "episodes")
         check_field(self, "occupancy_scheme", self.occupancy_scheme in schemes, f"one of {schemes}")
         if self.occupancy_envs is not None:

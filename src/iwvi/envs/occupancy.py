@@ -34,6 +34,7 @@ def collect_simulated_occupancy(
     seed: int = 0,
     scheme: str = "window",
     envs_per_task: int | None = None,
+    first_start: str = "initial_law",
 ) -> TensorDict:
     """Draws ``num_transitions`` samples of ``d̂^π_{θ, z=μ_m}(s, a)`` for every task ``m``.
 
@@ -59,6 +60,10 @@ def collect_simulated_occupancy(
     length, and every included episode started at or before step ``T − horizon``, so it is
     complete.
 
+    ``first_start="rest"`` starts the first episode of each task's first sub-env at the
+    family's ``rest_state`` (the authors' code, whose one env per task then starts its first
+    episode there: ``envs_per_task=1``); every other episode starts from the initial law.
+
     Returns an ``[M, N]`` TensorDict with ``observation``, ``action``,
     ``("next", "observation")``, ``z``, ``task_loc`` and ``step_count`` (the step index of the
     sample in its episode, ``[M, N, 1]``).
@@ -80,6 +85,10 @@ def collect_simulated_occupancy(
         raise ValueError(f"scheme={scheme!r}; expected one of {OCCUPANCY_SCHEMES}")
     if oversample < 1:
         raise ValueError(f"oversample={oversample}; expected >= 1")
+    if first_start not in ("initial_law", "rest"):
+        raise ValueError(f"first_start={first_start!r}; expected 'initial_law' or 'rest'")
+    if first_start == "rest" and family.rest_state is None:
+        raise ValueError(f"first_start='rest': the family {family.name!r} has no rest_state")
     horizon = family.horizon
     if scheme == "window":
         if envs_per_task is not None:
@@ -112,7 +121,15 @@ def collect_simulated_occupancy(
     env = TransformedEnv(sim, GeometricStopping(gamma, generator))
     with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.RANDOM):
         torch.manual_seed(seed)
-        rollout = env.rollout(steps, policy, break_when_any_done=False)
+        if first_start == "rest":
+            start = env.reset()
+            rest = torch.as_tensor(family.rest_state, device=device)
+            start["observation"][:num_tasks] = rest.to(start["observation"].dtype)
+            rollout = env.rollout(
+                steps, policy, tensordict=start, auto_reset=False, break_when_any_done=False
+            )
+        else:
+            rollout = env.rollout(steps, policy, break_when_any_done=False)
     # sub-env b = k·M + m runs task m; regroup as [M, K·T] (sub-env-major, then time)
     per_task = rollout.select(*_KEYS).reshape(envs, num_tasks, steps).transpose(0, 1)
     per_task = per_task.reshape(num_tasks, -1)

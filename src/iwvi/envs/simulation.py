@@ -207,7 +207,7 @@ class SimulationBAMDPEnv(EnvBase):
         loc, log_var = self.model.decoder(state, action, z)
         noise = torch.randn(loc.shape, generator=self.rng, device=self.device)
         next_state = state + loc + noise * (0.5 * log_var).exp()
-        reward = fam.reward(state, action).unsqueeze(-1)
+        reward = fam.transition_reward(state, action, next_state).unsqueeze(-1)
         if self.penalty is not None and self.penalty_coef != 0.0:
             penalty = self.penalty(tensordict.copy().set("action", action)).get(self.penalty_key)
             if self.penalty_shift != 0.0:

@@ -57,13 +57,13 @@ class BehaviourPrediction:
 
 
 def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
-    """States ``[B, T + 1, S]`` and the family's rewards ``r(s_t, a_t)`` ``[B, T]``."""
+    """States ``[B, T + 1, S]`` and the family's rewards of ``(s_t, a_t, s_{t+1})`` ``[B, T]``."""
     td = env.reset()
     td["observation"] = initial_state.expand_as(td["observation"]).clone()
     rollout = env.rollout(steps, policy, tensordict=td, auto_reset=False, break_when_any_done=False)
     states = torch.cat([rollout["observation"][:, :1], rollout["next", "observation"]], 1)
     action = env.family.clip_action(rollout["action"])
-    return states, env.family.reward(rollout["observation"], action)
+    return states, env.family.transition_reward(states[:, :-1], action, states[:, 1:])
 
 
 def _mean_latent_env(family, model, task_loc, belief, samples, state_bound):

@@ -13,7 +13,10 @@ from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.conditioned import PenaltyModel
 from iwvi.objectives.elbo import gaussian_kl_to_standard
 
-__all__ = ["PenaltyLoss", "kappa", "min_nll", "model_nll", "transition_nll"]
+__all__ = ["LOSS_WEIGHTINGS", "PenaltyLoss", "kappa", "min_nll", "model_nll", "transition_nll"]
+
+LOSS_WEIGHTINGS = ("per_task", "joint", "unnormalised")
+"""How importance weights enter ℓ̃ (:func:`model_nll`)."""
 
 
 def transition_nll(model: BAMDPModel, data: TensorDictBase, z: torch.Tensor) -> torch.Tensor:
@@ -49,14 +52,18 @@ def model_nll(
     num_samples: int = 16,
     seed: int = 0,
     kl_weight: float = 0.0,
+    weighting: str = "per_task",
 ) -> torch.Tensor:
-    """ℓ̃: the per-transition model loss ``E_{z~q_m}[Σ w · ℓ / Σ w]`` (eqs. 6, 13), with
-    ``ℓ_{m,n} = −log P̂(Δs_{m,n} | s, a, z) + kl_weight · KL(q_m ‖ N(0, I))``.
+    """ℓ̃: the per-transition model loss ``E_{z~q_m}[(1/M) Σ_m Σ_n w ℓ / Σ_n w]`` (eqs. 6, 13),
+    with ``ℓ_{m,n} = −log P̂(Δs_{m,n} | s, a, z) + kl_weight · KL(q_m ‖ N(0, I))``.
 
-    ``weight`` ``[M, N]`` is the importance weight (``ŵ``, α = 1, in the joint iterations),
-    self-normalised so that ℓ̃ is a weighted mean of per-transition losses and therefore never
-    below h̃_min (an estimated ŵ need not average to 1 on the offline data); unweighted, it is
-    the plain mean. The expectation over ``z`` uses ``num_samples`` draws from a seeded
+    ``weight`` ``[M, N]`` is the importance weight (``ŵ``, α = 1, in the joint iterations).
+    ``weighting="per_task"`` (eq. 6) self-normalises it within each task, so every task counts
+    1/M and ℓ̃ is a weighted mean of per-transition losses, never below h̃_min (an estimated ŵ
+    need not average to 1 on the offline data); ``"joint"`` self-normalises it over all
+    ``(m, n)`` at once (each task then counts by its Σₙŵ); ``"unnormalised"`` takes the plain
+    mean of ``w · ℓ`` (the authors' code; it can fall below h̃_min). Unweighted, all three
+    are the plain mean. The expectation over ``z`` uses ``num_samples`` draws from a seeded
     generator. ``kl_weight = 0`` (the default) leaves the KL out; ``ν / N`` spreads each
     task's ``ν·KL`` of the (sum-form) ELBO over its ``N`` transitions (the authors' ℓ̃);
     ``ν`` puts it on every transition (the paper's ``L``, eq. 6).
@@ -73,6 +80,8 @@ def model_nll(
     """
     if kl_weight < 0:
         raise ValueError(f"kl_weight={kl_weight}; expected >= 0")
+    if weighting not in LOSS_WEIGHTINGS:
+        raise ValueError(f"weighting={weighting!r}; expected one of {LOSS_WEIGHTINGS}")
     generator = torch.Generator(device=task_loc.device).manual_seed(seed)
     total = torch.zeros((), device=task_loc.device)
     kl = None
@@ -83,8 +92,19 @@ def model_nll(
         nll = transition_nll(model, data, task_loc + noise * (0.5 * task_log_var).exp())
         if kl is not None:
             nll = nll + kl
-        total = total + (nll.mean() if weight is None else (nll * weight).sum() / weight.sum())
+        total = total + _weighted_mean(nll, weight, weighting)
     return total / num_samples
+
+
+def _weighted_mean(loss: torch.Tensor, weight: torch.Tensor | None, weighting: str) -> torch.Tensor:
+    """The mean of ``loss`` ``[M, N]`` under ``weight`` as :func:`model_nll` describes."""
+    if weight is None:
+        return loss.mean()
+    if weighting == "per_task":
+        return ((loss * weight).sum(-1) / weight.sum(-1)).mean()
+    if weighting == "joint":
+        return (loss * weight).sum() / weight.sum()
+    return (loss * weight).mean()
 
 
 def kappa(

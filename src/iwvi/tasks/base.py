@@ -29,6 +29,7 @@ class TaskFamily(abc.ABC):
         state_names / action_names / param_names: names of each dimension.
         angle_dims: state dims that are angles (never wrapped in the state; a model may see
             them as ``(sin, cos)``, ``ModelConfig.angle_features``).
+        rest_state: a fixed state an episode may start from (``ratio.first_start=rest``).
         horizon: episode length in steps.
         params: the law of the task parameters, any :class:`~iwvi.tasks.laws.ParamLaw`
             (a box, a log-uniform range, a discrete set, random signs, or several side by
@@ -41,6 +42,8 @@ class TaskFamily(abc.ABC):
     param_names: tuple[str, ...]
     angle_dims: tuple[int, ...] = ()
     horizon: int = 200
+    rest_state: tuple[float, ...] | None = None
+    """a fixed state to start an episode from (the pendulum hanging still), or ``None``"""
 
     def __init__(self, action_low: Sequence[float], action_high: Sequence[float], params: ParamLaw):
         self.action_low = torch.as_tensor(action_low, dtype=torch.float32)
@@ -107,6 +110,14 @@ class TaskFamily(abc.ABC):
     @abc.abstractmethod
     def reward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Known reward of the family on the pre-step state, shape ``[*batch]``."""
+
+    def transition_reward(
+        self, state: torch.Tensor, action: torch.Tensor, next_state: torch.Tensor
+    ) -> torch.Tensor:
+        """The reward of the transition ``(s, a, s')`` that every env pays (the real and the
+        simulated BAMDP alike): :meth:`reward` on the pre-step state unless a family pays on
+        the post-step state (the authors' cart-pole)."""
+        return self.reward(state, action)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(params={self.params!r}, horizon={self.horizon})"

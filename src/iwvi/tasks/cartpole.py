@@ -13,7 +13,8 @@ from iwvi.tasks.pendulum import upright_reward
 
 __all__ = ["CartpoleSwingUp"]
 
-_INITIAL_LAWS = ("paper", "ref")
+_INITIAL_LAWS = ("paper", "ref", "authors")
+_REWARD_STATES = ("pre", "post")
 
 
 class CartpoleSwingUp(TaskFamily):
@@ -28,7 +29,11 @@ class CartpoleSwingUp(TaskFamily):
         pole_length_range: uniform law of the half pole length (paper ``(0.4, 0.5)``;
             the authors' code uses ``(0.3, 0.4)``).
         initial_law: ``"paper"`` — ``θ ~ U[-π, π]``, other dims ``U[-0.5, 0.5]``;
-            ``"ref"`` — the authors' code: ``x, ẋ, θ̇ ~ N(0, 0.5²)`` and ``θ ~ U[0, 2π)``.
+            ``"ref"`` — ``x, ẋ, θ̇ ~ N(0, 0.5²)`` and ``θ ~ U[0, 2π)``; ``"authors"`` — the
+            ``"ref"`` law with ``N(0, 0.25)`` noise added to the initial angle (the authors'
+            environment, ``task=cartpole variant=authors``).
+        reward_state: ``"pre"`` (the paper's convention: the upright reward of the pre-step
+            state) or ``"post"`` (of the post-step state, the authors' environment).
 
     Example:
         >>> family = CartpoleSwingUp()
@@ -43,6 +48,7 @@ class CartpoleSwingUp(TaskFamily):
     action_names = ("force",)
     param_names = ("pole_mass", "pole_length")
     horizon = 200
+    rest_state = (0.0, 0.0, math.pi, 0.0)  # the pole hanging, everything still
 
     def __init__(
         self,
@@ -53,6 +59,7 @@ class CartpoleSwingUp(TaskFamily):
         tau: float = 0.05,
         gravity: float = 9.8,
         cart_mass: float = 1.0,
+        reward_state: str = "pre",
     ) -> None:
         box = UniformBox(
             *zip(pole_mass_range, pole_length_range, strict=True), names=self.param_names
@@ -60,6 +67,9 @@ class CartpoleSwingUp(TaskFamily):
         super().__init__([-max_force], [max_force], box)
         if initial_law not in _INITIAL_LAWS:
             raise ValueError(f"initial_law={initial_law!r}; expected one of {_INITIAL_LAWS}")
+        if reward_state not in _REWARD_STATES:
+            raise ValueError(f"reward_state={reward_state!r}; expected one of {_REWARD_STATES}")
+        self.reward_state = reward_state
         self.initial_law = initial_law
         self.tau, self.gravity, self.cart_mass = tau, gravity, cart_mass
 
@@ -72,6 +82,8 @@ class CartpoleSwingUp(TaskFamily):
             return (u - 0.5) * scale
         state = 0.5 * torch.randn(shape, generator=generator, device=dev)
         angle = 2.0 * math.pi * torch.rand(batch_shape, generator=generator, device=dev)
+        if self.initial_law == "authors":
+            angle = angle + 0.5 * torch.randn(batch_shape, generator=generator, device=dev)
         return torch.cat((state[..., :2], angle.unsqueeze(-1), state[..., 3:]), dim=-1)
 
     def dynamics(self, state, action, params) -> torch.Tensor:
@@ -93,3 +105,6 @@ class CartpoleSwingUp(TaskFamily):
 
     def reward(self, state, action) -> torch.Tensor:
         return upright_reward(state[..., 2])
+
+    def transition_reward(self, state, action, next_state) -> torch.Tensor:
+        return self.reward(next_state if self.reward_state == "post" else state, action)

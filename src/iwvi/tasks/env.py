@@ -124,8 +124,8 @@ class TaskFamilyEnv(EnvBase):
         state = tensordict["observation"]
         action = tensordict["action"]
         params = tensordict["task_params"]
-        reward = fam.reward(state, action).unsqueeze(-1)
         next_state = fam.step(state, action, params)
+        reward = fam.transition_reward(state, fam.clip_action(action), next_state).unsqueeze(-1)
         step_count = tensordict["step_count"] + 1
         truncated = step_count >= fam.horizon
         return TensorDict(

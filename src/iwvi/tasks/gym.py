@@ -74,8 +74,9 @@ class TaskFamilyGymEnv(gym.Env):
 
     def step(self, action):
         act = torch.as_tensor(np.asarray(action, dtype=np.float32)).reshape(self.family.action_dim)
-        reward = float(self.family.reward(self._state, act))
-        self._state = self.family.step(self._state, act, self._params)
+        state, self._state = self._state, self.family.step(self._state, act, self._params)
+        clipped = self.family.clip_action(act)
+        reward = float(self.family.transition_reward(state, clipped, self._state))
         self._steps += 1
         truncated = self._steps >= self.family.horizon
         obs = self._state.numpy().astype(np.float32)

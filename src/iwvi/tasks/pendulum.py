@@ -45,6 +45,7 @@ class ViscousPendulum(TaskFamily):
     action_names = ("torque",)
     param_names = ("viscosity",)
     horizon = 200
+    rest_state = (math.pi, 0.0)  # hanging, still
 
     def __init__(
         self,

@@ -38,6 +38,12 @@ _VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "cartpole": {
         "paper": {},
         "ref": {"pole_length_range": (0.3, 0.4), "initial_law": "ref"},
+        # the authors' environment as a whole: their pole lengths, initial law and reward
+        "authors": {
+            "pole_length_range": (0.3, 0.4),
+            "initial_law": "authors",
+            "reward_state": "post",
+        },
     },
 }
 

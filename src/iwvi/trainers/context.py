@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.data import Bounded, Composite, Unbounded
 from torchrl.modules import ProbabilisticActor
 
@@ -190,7 +190,12 @@ class RunContext:
         penalised: bool = True,
         task_assignment: torch.Tensor | None = None,
     ) -> SimulationBAMDPEnv:
-        """The simulation BAMDP of the current model, belief and (optionally) penalty."""
+        """The simulation BAMDP of the current model, belief and (optionally) penalty; û reads
+        the task's encoding or, with ``penalty.conditioning="belief"``, the online belief."""
+        penalty = state.penalty if penalised else None
+        if penalty is not None and self.config.penalty.conditioning == "belief":
+            keys = ["observation", "action", "z", ("belief", "loc"), ("belief", "log_var")]
+            penalty = TensorDictModule(state.penalty.net, in_keys=keys, out_keys=penalty.out_keys)
         return SimulationBAMDPEnv(
             self.family,
             state.model,
@@ -199,7 +204,7 @@ class RunContext:
             self.belief(state),
             batch_size=[num_envs],
             state_bound=state.state_bound,
-            penalty=state.penalty if penalised else None,
+            penalty=penalty,
             penalty_coef=state.kappa if penalised else 0.0,
             divergence_reward=self.config.penalty.divergence_reward,
             divergence_mode=self.config.penalty.divergence_mode,

@@ -50,7 +50,8 @@ class EarlyStoppedFitter:
     ``config.score_initial`` (the default) the model as it comes in is scored as epoch 0, so a warm start
     that no epoch improves on within ``patience`` epochs is what the fit returns. The
     validation loss is computed under ``no_grad`` with the same random numbers at every epoch
-    (a fixed seed), so epochs are compared on common noise. A non-finite training or
+    (a fixed seed; ``config.valid_noise="fresh"``: new ones each epoch), so epochs are compared
+    on common noise. A non-finite training or
     validation loss stops the fit with a ``FloatingPointError`` naming the fit and the epoch
     (``it1/vae: training loss is nan at epoch 12 ...``), after restoring the best state.
 
@@ -145,7 +146,8 @@ class EarlyStoppedFitter:
                 loss.backward()
                 self.optimizer.step()
                 running += loss.detach() * batch.batch_size[0]
-            valid_terms = self.evaluate(valid, valid_seed)
+            noise_seed = valid_seed + epoch if cfg.valid_noise == "fresh" else valid_seed
+            valid_terms = self.evaluate(valid, noise_seed)
             valid_loss = float(self._total(valid_terms))
             train_loss = float(running) / num_tasks
             self._check_finite(train_loss, valid_loss, epoch, best_epoch, best_state, bar)

@@ -71,10 +71,17 @@ def record_fit(state: RunState, name: str, result: FitResult) -> None:
 
 
 @torch.no_grad()
-def encode_tasks(state: RunState) -> None:
-    """Writes ``task_loc``, ``task_log_var`` (q(z|D_m) of every task) and ``h_min``."""
+def encode_tasks(state: RunState, h_min_z: str = "mean", seed: int = 0) -> None:
+    """Writes ``task_loc``, ``task_log_var`` (q(z|D_m) of every task) and ``h_min``, with
+    ``z = μ_m`` (``h_min_z="mean"``, eq. 13) or one ``z ~ q_m`` per task drawn from ``seed``
+    (``"sample"``, the authors' code)."""
     state.task_loc, state.task_log_var = state.model.encode(state.data)
-    state.h_min = float(min_nll(state.model, state.data, state.task_loc))
+    z = state.task_loc
+    if h_min_z == "sample":
+        generator = torch.Generator(device=z.device).manual_seed(seed)
+        noise = torch.randn(z.shape, generator=generator, device=z.device)
+        z = z + noise * (0.5 * state.task_log_var).exp()
+    state.h_min = float(min_nll(state.model, state.data, z))
 
 
 def update_kappa(state: RunState, context: RunContext, name: str) -> None:
@@ -90,6 +97,7 @@ def update_kappa(state: RunState, context: RunContext, name: str) -> None:
         state.task_log_var,
         weight=state.ratio_weight,
         kl_weight=kl_weight[config.penalty.model_loss_kl],
+        weighting=config.penalty.model_loss_weighting,
     )
     state.kappa = kappa(loss, state.h_min, config.penalty.c, config.gamma)
     context.log_scalar(name, state.kappa, state.completed)

@@ -65,7 +65,7 @@ class FitModel(Phase):
             name=self.name,
         )
         record_fit(state, self.name, result)
-        encode_tasks(state)
+        encode_tasks(state, config.penalty.h_min_z, config.seed)
         return state
 
 
@@ -107,6 +107,7 @@ class FitRatio(Phase):
             seed=int(torch.randint(2**31 - 1, ())),
             scheme=config.ratio.occupancy_scheme,
             envs_per_task=config.ratio.occupancy_envs,
+            first_start=config.ratio.first_start,
         )
         pairs = TensorDict(
             offline=ratio_inputs(state, state.data),
