@@ -50,13 +50,16 @@ def check_task_choice(choices: dict | None = None, overrides: list[str] | None =
 
 
 def task_family_alias(argv: list[str]) -> list[str]:
-    """``argv`` with ``task.family=X`` spelled as ``family=X`` (``task`` is the task config's
-    name, a string, so Hydra cannot set a field inside it); any other ``task.<key>=`` is an
-    error naming what was given and what to write instead.
+    """``argv`` with ``task.family=X`` and ``task.variant=X`` spelled as ``family=X`` and
+    ``variant=X`` (``task`` is the task config's name, a string, so Hydra cannot set a field
+    inside it); any other ``task.<key>=`` is an error naming what was given and what to
+    write instead.
 
     Example:
         >>> task_family_alias(["joint_opt.py", "task=custom", "task.family=mod:Cls"])
         ['joint_opt.py', 'task=custom', 'family=mod:Cls']
+        >>> task_family_alias(["joint_opt.py", "task=cartpole", "task.variant=authors"])
+        ['joint_opt.py', 'task=cartpole', 'variant=authors']
         >>> task_family_alias(["joint_opt.py", "task.z_dim=2"])  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
@@ -66,8 +69,8 @@ def task_family_alias(argv: list[str]) -> list[str]:
     for arg in argv:
         key, sep, value = arg.partition("=")
         bare = key.lstrip("+~")
-        if sep and bare == "task.family":
-            out.append(f"family={value}")
+        if sep and bare in ("task.family", "task.variant"):
+            out.append(f"{bare.removeprefix('task.')}={value}")
         elif sep and bare.startswith("task."):
             raise ValueError(
                 f"{arg}: task is the task config's name (one of {available_task_configs()}), "

@@ -25,9 +25,9 @@ TINY = {"hidden": (32, 32), "batch_size": 32}
 BELIEF_KEYS = ["observation", ("belief", "loc"), ("belief", "log_var")]
 
 
-def reference_loss(specs, obs_keys, hidden=(256, 256), angle_dims=()):
+def reference_loss(specs, obs_keys, hidden=(256, 256), angle_dims=(), actor_std="softplus"):
     torch.manual_seed(0)
-    nets = make_sac_modules(specs, obs_keys, hidden, angle_dims=angle_dims)
+    nets = make_sac_modules(specs, obs_keys, hidden, angle_dims=angle_dims, actor_std=actor_std)
     loss = SACLoss(
         nets.actor,
         nets.qvalue,
@@ -42,8 +42,8 @@ def reference_loss(specs, obs_keys, hidden=(256, 256), angle_dims=()):
     return loss
 
 
-def fused_of(loss, specs, bf16=False):
-    return FusedSACGradients.from_sac_loss(loss, *action_bounds(specs[1]), 0.99, bf16)
+def fused_of(loss, specs, bf16=False, actor_std="softplus"):
+    return FusedSACGradients.from_sac_loss(loss, *action_bounds(specs[1]), 0.99, bf16, actor_std)
 
 
 def random_batch(specs, obs_keys, n=256, seed=1):
@@ -83,16 +83,17 @@ BELIEF_SPECS = (
 
 
 @pytest.mark.parametrize(
-    ("specs", "obs_keys", "angle_dims"),
+    ("specs", "obs_keys", "angle_dims", "actor_std"),
     [
-        (PENDULUM_SPECS, ["observation"], ()),
-        (BELIEF_SPECS, BELIEF_KEYS, ()),
-        (BELIEF_SPECS, BELIEF_KEYS, (1, 3)),
+        (PENDULUM_SPECS, ["observation"], (), "softplus"),
+        (BELIEF_SPECS, BELIEF_KEYS, (), "softplus"),
+        (BELIEF_SPECS, BELIEF_KEYS, (1, 3), "softplus"),
+        (BELIEF_SPECS, BELIEF_KEYS, (), "exp_clamp"),
     ],
-    ids=["pendulum", "belief-2d-action", "belief-angle-features"],
+    ids=["pendulum", "belief-2d-action", "belief-angle-features", "authors-std"],
 )
-def test_fused_gradients_equal_sacloss(specs, obs_keys, angle_dims):
-    loss = reference_loss(specs, obs_keys, angle_dims=angle_dims)
+def test_fused_gradients_equal_sacloss(specs, obs_keys, angle_dims, actor_std):
+    loss = reference_loss(specs, obs_keys, angle_dims=angle_dims, actor_std=actor_std)
     td = random_batch(specs, obs_keys)
     n, k = td.shape[0], specs[1].shape[-1]
     params = [p for p in loss.parameters() if p.requires_grad]
@@ -107,7 +108,7 @@ def test_fused_gradients_equal_sacloss(specs, obs_keys, angle_dims):
     # SACLoss draws the target's noise first, then the actor loss's: replay both draws.
     torch.manual_seed(5)
     noise = torch.stack([torch.empty(n, k).normal_() for _ in range(2)])
-    fused = fused_of(loss, specs)
+    fused = fused_of(loss, specs, actor_std=actor_std)
     batch = SACBatch.from_tensordict(td, obs_keys)
     if loss.features is not None:  # the fused path reads the features the networks see
         batch = batch._replace(obs=loss.features(batch.obs), next_obs=loss.features(batch.next_obs))
@@ -406,3 +407,34 @@ def test_sac_learns_pendulum_swing_up():
     planner.train(progress=False)
     after = evaluate(planner.policy, family)
     assert after > before + 40, (before, after)
+
+
+def test_critic_first_computes_the_actor_loss_with_the_stepped_critics():
+    """The authors' order: the critics' gradients and Adam step come first; the actor's loss
+    and gradients are then those of the updated critics (same noise), not the old ones."""
+    specs, keys = BELIEF_SPECS, BELIEF_KEYS
+    td = random_batch(specs, keys, n=64)
+    n, k = td.shape[0], specs[1].shape[-1]
+    noise = torch.randn(2, n, k, generator=torch.Generator().manual_seed(3))
+    batch = SACBatch.from_tensordict(td, keys)
+
+    def setup():
+        loss = reference_loss(specs, keys, hidden=(32, 32))
+        optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
+        return loss, optimizer, fused_of(loss, specs)
+
+    _, optimizer, fused = setup()
+    out = fused(batch, noise, between=optimizer.step)  # critics step, actor grads after
+    actor_first_order = [p.grad.clone() for p in fused.actor_parameters]
+
+    _, optimizer_b, fused_b = setup()  # the same, by hand: critic step, then the actor
+    reference = fused_b(batch, noise)
+    for p in fused_b.actor_parameters:
+        p.grad = None
+    optimizer_b.step()  # the critics alone
+    assert torch.equal(out["loss_qvalue"], reference["loss_qvalue"])
+    again = fused_b(batch, noise)  # the actor's loss with the stepped critics
+    for got, want in zip(actor_first_order, fused_b.actor_parameters, strict=True):
+        torch.testing.assert_close(got, want.grad, rtol=0, atol=0)
+    assert torch.equal(out["loss_actor"], again["loss_actor"])
+    assert not torch.equal(out["loss_actor"], reference["loss_actor"])  # the order matters

@@ -460,9 +460,7 @@ def test_non_finite_model_rollouts_in_planning_are_handled_and_reported(tmp_path
     assert counts["non_finite_steps"] > 0
     assert counts["diverged_steps"] >= counts["non_finite_steps"]
     planning = trainer.state.results["iterations"]["1"]["planning"]
-    assert math.isfinite(
-        planning["reward"]
-    )  # the divergence rule: the divergence reward, not NaN
+    assert math.isfinite(planning["reward"])  # the divergence rule: the divergence reward, not NaN
     assert all(torch.isfinite(v).all() for v in trainer.state.policy_state["policy"].values())
 
 
@@ -476,7 +474,9 @@ def test_a_diverging_sac_is_caught_in_its_phase(tmp_path):
     trainer.register_op("pre_phase", nan_penalty)
     with warnings.catch_warnings():  # NaN actions also make the model predictions NaN
         warnings.simplefilter("ignore", RuntimeWarning)
-        with pytest.raises(FloatingPointError, match="it1/planning: the planner diverged; non-finite"):
+        with pytest.raises(
+            FloatingPointError, match="it1/planning: the planner diverged; non-finite"
+        ):
             trainer.train()
 
 

@@ -37,7 +37,9 @@ class RunConfig:
     task: str = "pendulum"
     """task family name (pendulum, cartpole, or one registered by the user)"""
     variant: str = "paper"
-    """paper (the appendix) or ref (the authors' code) settings of the family"""
+    """paper (the appendix), ref (the authors' parameter and initial laws) or authors (the
+    authors' environment as a whole, what preset=paper runs: for the cart-pole their pole
+    lengths, initial law and post-step reward) settings of the family"""
     family: str | None = None
     """your own family (required by task=custom): an import path module:Class of a TaskFamily
     subclass (a module of the working directory or PYTHONPATH) or a name registered with

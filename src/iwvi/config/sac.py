@@ -76,6 +76,16 @@ class SACConfig:
     bounded unwrapped angle (:class:`~iwvi.planning.ObservationFeatures`); off: raw."""
     angle_turns: float = 2.0
     """Full turns each way the bounded angle feature resolves (``angle_features`` only)."""
+    actor_std: str = "softplus"
+    """The actor's std: ``"softplus"`` (``softplus(x + b) + 0.01``, 1 at x = 0, TorchRL's
+    biased softplus) or ``"exp_clamp"`` (``exp(clamp(x, -20, 2))``, the authors' SAC)."""
+    init: str = "default"
+    """Initialisation of actor and critics: ``"default"`` (PyTorch's) or ``"xavier"``
+    (Xavier-uniform weights, zero biases, the authors' SAC)."""
+    update_order: str = "joint"
+    """``"joint"``: actor and critic gradients of one batch from the same networks, one
+    Adam step (``SACLoss``'s); ``"critic_first"``: the critics step first and the actor's
+    loss is computed with the updated critics (the authors' SAC)."""
 
     def __post_init__(self) -> None:
         positive = ("actor_lr", "critic_lr", "alpha", "batch_size", "utd_ratio")
@@ -98,6 +108,14 @@ class SACConfig:
         modes = " | ".join(repr(m) for m in WARM_START_MODES)
         check_field(self, "warm_start", self.warm_start in WARM_START_MODES, modes)
         check_field(self, "angle_turns", self.angle_turns > 0, "> 0")
+        stds, inits, orders = (
+            ("softplus", "exp_clamp"),
+            ("default", "xavier"),
+            ("joint", "critic_first"),
+        )
+        check_field(self, "actor_std", self.actor_std in stds, f"one of {stds}")
+        check_field(self, "init", self.init in inits, f"one of {inits}")
+        check_field(self, "update_order", self.update_order in orders, f"one of {orders}")
 
     @property
     def buffer_capacity(self) -> int:

@@ -20,7 +20,7 @@ What makes it faster than the autograd path:
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import torch
@@ -30,7 +30,15 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.objectives import SACLoss
 
-from iwvi.planning.modules import SCALE_LB, SCALE_MIN, SCALE_SHIFT
+from iwvi.planning.mlp_passes import Activations, StackedMLP, Weights
+from iwvi.planning.modules import (
+    ACTOR_STDS,
+    LOG_STD_MAX,
+    LOG_STD_MIN,
+    SCALE_LB,
+    SCALE_MIN,
+    SCALE_SHIFT,
+)
 
 __all__ = ["FusedSACGradients", "SACBatch", "native_bf16"]
 
@@ -109,102 +117,6 @@ def _layer_params(params: TensorDictBase, names: list[str]) -> list[tuple[torch.
     ]
 
 
-def _affine(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``x wᵀ + b`` for one layer (``w`` ``[out, in]``) or stacked layers (``[2, out, in]``)."""
-    if w.dim() == 2:
-        return torch.addmm(b, x, w.t())
-    return torch.baddbmm(b.unsqueeze(-2), x, w.mT)
-
-
-def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``a @ b`` as ``mm`` or ``bmm`` (``matmul``'s generic path is slower in bfloat16)."""
-    return torch.mm(a, b) if a.dim() == 2 else torch.bmm(a, b)
-
-
-def _relu_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    return torch.ops.aten.threshold_backward(grad, out, 0)
-
-
-class _Activations(NamedTuple):
-    inputs: torch.Tensor
-    """The MLP's input (float32)."""
-    hidden: list[torch.Tensor]
-    """Hidden activations (compute dtype): ReLU outputs, except the last hidden layer's
-    pre-activation (its ReLU output is :attr:`last`); both give the same ReLU mask."""
-    last: torch.Tensor
-    """The last hidden activation in float32 (input of the float32 head)."""
-
-
-class _Weights(NamedTuple):
-    """The weights of one update, prepared once and shared by the forwards and backwards."""
-
-    first: torch.Tensor
-    """First-layer weight with its bias as an extra input column (float32)."""
-    hidden_biases: list[torch.Tensor]
-    """Biases of the hidden×hidden layers (compute dtype)."""
-    compute: list[torch.Tensor]
-    """Every layer's weight in the compute dtype."""
-
-
-class _MLP:
-    """Forward and manual backward of a ReLU MLP given as ``[(weight, bias), ...]``.
-
-    Hidden activations and the matmuls that produce or consume them use ``dtype``; the
-    first layer (on ``[x, 1]``, so its bias needs no broadcast copy) and the head stay in
-    float32. Weights may be stacked ``[2, out, in]`` (twin Q-networks): activations are then
-    ``[2, rows, features]``.
-    """
-
-    def __init__(self, layers: list[tuple[torch.Tensor, ...]], dtype: torch.dtype) -> None:
-        self.layers, self.dtype = layers, dtype
-
-    def prepare(self) -> _Weights:
-        (w0, b0), *hidden, _ = self.layers
-        return _Weights(
-            first=torch.cat([w0, b0.unsqueeze(-1)], -1),
-            hidden_biases=[b.to(self.dtype) for _, b in hidden],
-            compute=[w.to(self.dtype) for w, _ in self.layers],
-        )
-
-    def forward(self, x: torch.Tensor, weights: _Weights) -> tuple[_Activations, torch.Tensor]:
-        w_out, b_out = self.layers[-1]
-        x1 = torch.cat([x, x.new_ones(*x.shape[:-1], 1)], -1)
-        h = _mm(x1, weights.first.mT).relu_()
-        acts, last = [h.to(self.dtype)], h
-        for i, (w, b) in enumerate(zip(weights.compute[1:-1], weights.hidden_biases, strict=True)):
-            pre = _affine(acts[-1], w, b)
-            if i < len(weights.hidden_biases) - 1:
-                acts.append(pre.relu_())
-            else:
-                # ReLU and float32 cast in one pass; the pre-activation gives the same mask.
-                acts.append(pre)
-                last = torch.maximum(pre, pre.new_zeros(1, dtype=torch.float32))
-        return _Activations(x, acts, last), _affine(last, w_out, b_out)
-
-    def param_grads(
-        self, acts: _Activations, d_out: torch.Tensor, weights: _Weights
-    ) -> list[torch.Tensor]:
-        """``[dW0, db0, dW1, db1, ...]`` from the output gradient ``d_out``."""
-        grads = [_mm(d_out.mT, acts.last), d_out.sum(-2)]
-        d_h = _mm(d_out.to(self.dtype), weights.compute[-1])
-        for i in reversed(range(len(acts.hidden))):
-            dp = _relu_grad(d_h, acts.hidden[i])
-            inputs = acts.hidden[i - 1] if i else acts.inputs.to(self.dtype)
-            grads[:0] = [_mm(dp.mT, inputs).float(), dp.sum(-2).float()]
-            if i:
-                d_h = _mm(dp, weights.compute[i])
-        return grads
-
-    def input_grad(
-        self, acts: _Activations, d_out: torch.Tensor, weights: _Weights
-    ) -> torch.Tensor:
-        """Gradient with respect to the input from the output gradient ``d_out``."""
-        d_h = _mm(d_out.to(self.dtype), weights.compute[-1])
-        for i in reversed(range(len(acts.hidden))):
-            d_h = _mm(_relu_grad(d_h, acts.hidden[i]), weights.compute[i])
-        return d_h.float()
-
-
 class FusedSACGradients:
     """Writes the SAC actor and critic gradients of one batch into the parameters' ``.grad``.
 
@@ -212,7 +124,8 @@ class FusedSACGradients:
     num_qvalue_nets=2, loss_function="l2", fixed_alpha=True)`` (no value network), for
 
     - an actor: a ReLU MLP ``obs → [loc, raw]`` (``2 × action_dim`` outputs) whose std is
-      ``max(softplus(raw + scale_shift) + scale_min, scale_lb)``, its action
+      ``max(softplus(raw + scale_shift) + scale_min, scale_lb)`` (``actor_std="softplus"``)
+      or ``exp(clamp(raw, -20, 2))`` (``"exp_clamp"``), its action
       ``mid + half·tanh(loc + std·ε)`` over ``[action_low, action_high]`` (the actor of
       :func:`~iwvi.planning.modules.make_sac_modules`, with its default constants);
     - twin ReLU-MLP critics ``[obs, action] → Q`` and their targets, each layer stacked over
@@ -232,6 +145,12 @@ class FusedSACGradients:
         scale_shift: shift of the actor's std mapping (see above).
         scale_min: floor of the actor's std mapping.
         scale_lb: lower bound of the actor's std mapping.
+        actor_std: the actor's std mapping (see above).
+
+    With ``between`` (:meth:`__call__`), the critics' gradients are written first and
+    ``between()`` runs (an optimiser step of the critics: the critic-first order of the
+    authors' SAC) before the actor's loss and gradients are computed with the critics as
+    they are then.
 
     Example:
         >>> from iwvi.planning import action_bounds, make_sac_modules
@@ -260,7 +179,11 @@ class FusedSACGradients:
         scale_shift: float = SCALE_SHIFT,
         scale_min: float = SCALE_MIN,
         scale_lb: float = SCALE_LB,
+        actor_std: str = "softplus",
     ) -> None:
+        if actor_std not in ACTOR_STDS:
+            raise ValueError(f"actor_std={actor_std!r}; expected one of {ACTOR_STDS}")
+        self.actor_std = actor_std
         if len(actor_layers) < 2 or len(critic_layers) != len(target_layers):
             raise ValueError(
                 f"{len(actor_layers)} actor, {len(critic_layers)} critic and "
@@ -270,12 +193,12 @@ class FusedSACGradients:
             if any(w.dim() != 3 or w.shape[0] != 2 for w, _ in layers):
                 raise ValueError(f"{name}: expected twin weights stacked as [2, out, in]")
         dtype = torch.bfloat16 if bf16 else torch.float32
-        self.actor = _MLP(list(actor_layers), dtype)
-        self.critic = _MLP(list(critic_layers), dtype)
-        self.target = _MLP(list(target_layers), dtype)
-        self.parameters = [
-            p for net in (self.actor, self.critic) for layer in net.layers for p in layer
-        ]
+        self.actor = StackedMLP(list(actor_layers), dtype)
+        self.critic = StackedMLP(list(critic_layers), dtype)
+        self.target = StackedMLP(list(target_layers), dtype)
+        self.actor_parameters = [p for layer in self.actor.layers for p in layer]
+        self.critic_parameters = [p for layer in self.critic.layers for p in layer]
+        self.parameters = self.actor_parameters + self.critic_parameters
         self.scale_bias, self.scale_min, self.scale_lb = scale_shift, scale_min, scale_lb
         device = self.parameters[0].device
         low, high = (torch.as_tensor(x, device=device) for x in (action_low, action_high))
@@ -293,6 +216,7 @@ class FusedSACGradients:
         action_high: torch.Tensor,
         gamma: float,
         bf16: bool = False,
+        actor_std: str = "softplus",
     ) -> FusedSACGradients:
         """The fused gradients of a ``SACLoss(num_qvalue_nets=2, loss_function="l2",
         fixed_alpha=True)`` without a value network, on the networks of
@@ -316,11 +240,15 @@ class FusedSACGradients:
             loss_module.log_alpha,
             gamma,
             bf16,
+            actor_std=actor_std,
         )
 
     @torch.no_grad()
     def __call__(
-        self, batch: SACBatch, noise: torch.Tensor | None = None
+        self,
+        batch: SACBatch,
+        noise: torch.Tensor | None = None,
+        between: Callable[[], None] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Sets ``.grad`` of the actor and Q-network parameters; returns the two losses.
 
@@ -329,71 +257,106 @@ class FusedSACGradients:
             noise: standard-normal reparameterisation noise ``[2, n, action_dim]``: row 0
                 for the target's next action, row 1 for the actor loss's action (the order
                 in which ``SACLoss`` draws them). Drawn with ``torch.randn`` if omitted.
+            between: called after the critics' gradients are written and before the actor's
+                are computed (then with the critics' parameters as ``between`` left them).
         """
         if noise is None:
             noise = torch.randn(2, *batch.action.shape, device=batch.action.device)
-        loss_actor, loss_q, grads = self._compute(*batch, noise)
-        for p, g in zip(self.parameters, grads, strict=True):
+        actor_w = self.actor.prepare()
+        critic_w = self.critic.prepare()
+        pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, actor_w)
+        loss_q, critic_grads = self._critic_part(batch, pass_, critic_w)
+        if between is not None:
+            for p, g in zip(self.critic_parameters, critic_grads, strict=True):
+                p.grad = g
+            between()
+            critic_w = self.critic.prepare()  # the critics as they are now
+        loss_actor, actor_grads = self._actor_part(batch.obs, pass_, critic_w, actor_w)
+        for p, g in zip(self.actor_parameters, actor_grads, strict=True):
             p.grad = g
+        if between is None:
+            for p, g in zip(self.critic_parameters, critic_grads, strict=True):
+                p.grad = g
         return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
 
-    def _compute(
-        self,
-        obs: torch.Tensor,
-        act: torch.Tensor,
-        rew: torch.Tensor,
-        term: torch.Tensor,
-        nobs: torch.Tensor,
-        noise: torch.Tensor,
-    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
-        """``(loss_actor, loss_qvalue, grads)``, grads in the order of ``self.parameters``."""
-        n, d, k = obs.shape[0], obs.shape[-1], act.shape[-1]
-        alpha = self.log_alpha.exp()
-        eps = noise.reshape(2 * n, k)
-        actor_w, critic_w, target_w = (
-            net.prepare() for net in (self.actor, self.critic, self.target)
-        )
+    def _std(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's std of its raw output, and the std's derivative in the raw output."""
+        if self.actor_std == "softplus":
+            scale = (F.softplus(raw + self.scale_bias) + self.scale_min).clamp_min(self.scale_lb)
+            return scale, torch.sigmoid(raw + self.scale_bias)
+        scale = raw.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+        inside = (raw > LOG_STD_MIN) & (raw < LOG_STD_MAX)
+        return scale, scale * inside
 
-        # Actor on [s'; s]: next actions for the target, reparameterised actions for the loss.
+    def _actor_forward(
+        self, obs: torch.Tensor, nobs: torch.Tensor, noise: torch.Tensor, actor_w: Weights
+    ) -> _ActorPass:
+        """The actor on ``[s'; s]``: next actions for the target, reparameterised actions for
+        the loss, their log-probabilities and what the backward pass needs."""
+        n, k = obs.shape[0], noise.shape[-1]
+        eps = noise.reshape(2 * n, k)
         acts, out = self.actor.forward(torch.cat([nobs, obs]), actor_w)
         loc, raw = out[:, :k], out[:, k:]
-        scale = (F.softplus(raw + self.scale_bias) + self.scale_min).clamp_min(self.scale_lb)
+        scale, d_scale_d_raw = self._std(raw)
         u = loc + scale * eps
         tanh_u = u.tanh()
         t = tanh_u.clamp(-self.tanh_lim, self.tanh_lim)
         a = self.mid + self.half * t
         log_det = 2 * (math.log(2.0) - u - F.softplus(-2 * u))
         logp = (-0.5 * eps.square() - scale.log() - _LOG_SQRT_2PI - log_det).sum(-1)
-        logp = logp - self.log_half
+        return _ActorPass(acts, eps, scale, d_scale_d_raw, tanh_u, t, a, logp - self.log_half)
 
-        # Soft Bellman target with the target Q-networks (bootstrap unless terminated).
-        z_next = torch.cat([nobs, a[:n]], -1).expand(2, n, d + k)
-        q_next = self.target.forward(z_next, target_w)[1].squeeze(-1)
-        v_next = q_next.min(0).values - alpha * logp[:n]
+    def _critic_part(
+        self, batch: SACBatch, pass_: _ActorPass, critic_w: Weights
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``loss_qvalue`` and the critics' gradients (from ``(s, a)`` only: the actor loss
+        sees detached Q-parameters), against the soft Bellman target of the target critics
+        (bootstrapped unless terminated)."""
+        obs, act, rew, term, nobs = batch
+        n, d, k = obs.shape[0], obs.shape[-1], act.shape[-1]
+        alpha = self.log_alpha.exp()
+        z_next = torch.cat([nobs, pass_.a[:n]], -1).expand(2, n, d + k)
+        q_next = self.target.forward(z_next, self.target.prepare())[1].squeeze(-1)
+        v_next = q_next.min(0).values - alpha * pass_.logp[:n]
         target = rew + self.gamma * (~term) * v_next
-
-        # Both Q-networks on the data (s, a) and on the reparameterised actions (s, ã).
         acts_q, q = self.critic.forward(torch.cat([obs, act], -1).expand(2, n, d + k), critic_w)
-        z_pi = torch.cat([obs, a[n:]], -1).expand(2, n, d + k)
-        acts_pi, q_pi = self.critic.forward(z_pi, critic_w)
         td = q.squeeze(-1) - target
-        min_q, argmin = q_pi.squeeze(-1).min(0)
         loss_q = td.square().sum(0).mean()
-        loss_actor = (alpha * logp[n:] - min_q).mean()
+        return loss_q, self.critic.param_grads(acts_q, td.mul(2 / n).unsqueeze(-1), critic_w)
 
-        # Critic: weight grads from (s, a) only, as the actor loss sees detached Q-params.
-        d_q = td.mul(2 / n).unsqueeze(-1)
-        critic_grads = self.critic.param_grads(acts_q, d_q, critic_w)
-        d_q_pi = F.one_hot(argmin, 2).mT.to(td).div_(-n).unsqueeze(-1)
-        d_action = self.critic.input_grad(acts_pi, d_q_pi, critic_w).sum(0)[:, d:]
-
-        # Actor: back through a = mid + half·tanh(loc + scale·eps) and log π(a|s).
+    def _actor_part(
+        self, obs: torch.Tensor, pass_: _ActorPass, critic_w: Weights, actor_w: Weights
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``loss_actor`` and the actor's gradients: back through both critics on
+        ``(s, ã)``, ``a = mid + half·tanh(loc + scale·eps)`` and ``log π(a|s)``."""
+        n, d = obs.shape[0], obs.shape[-1]
+        k = pass_.a.shape[-1]
+        alpha = self.log_alpha.exp()
         cur = slice(n, 2 * n)
+        z_pi = torch.cat([obs, pass_.a[cur]], -1).expand(2, n, d + k)
+        acts_pi, q_pi = self.critic.forward(z_pi, critic_w)
+        min_q, argmin = q_pi.squeeze(-1).min(0)
+        loss_actor = (alpha * pass_.logp[cur] - min_q).mean()
+        d_q_pi = F.one_hot(argmin, 2).mT.to(q_pi).div_(-n).unsqueeze(-1)
+        d_action = self.critic.input_grad(acts_pi, d_q_pi, critic_w).sum(0)[:, d:]
         d_logp = alpha / n
-        d_u = d_action * self.half * (1 - t[cur].square()) + d_logp * 2 * tanh_u[cur]
-        d_scale = d_u * eps[cur] - d_logp / scale[cur]
-        d_raw = d_scale * torch.sigmoid(raw[cur] + self.scale_bias)
-        acts_cur = _Activations(acts.inputs[cur], [h[cur] for h in acts.hidden], acts.last[cur])
-        actor_grads = self.actor.param_grads(acts_cur, torch.cat([d_u, d_raw], -1), actor_w)
+        t, tanh_u = pass_.t[cur], pass_.tanh_u[cur]
+        d_u = d_action * self.half * (1 - t.square()) + d_logp * 2 * tanh_u
+        d_scale = d_u * pass_.eps[cur] - d_logp / pass_.scale[cur]
+        d_raw = d_scale * pass_.d_scale_d_raw[cur]
+        acts = pass_.acts
+        acts_cur = Activations(acts.inputs[cur], [h[cur] for h in acts.hidden], acts.last[cur])
+        return loss_actor, self.actor.param_grads(acts_cur, torch.cat([d_u, d_raw], -1), actor_w)
 
-        return loss_actor, loss_q, actor_grads + critic_grads
+
+class _ActorPass(NamedTuple):
+    """The actor's forward on ``[s'; s]`` (rows ``:n`` next states, ``n:`` states)."""
+
+    acts: Activations
+    eps: torch.Tensor
+    scale: torch.Tensor
+    d_scale_d_raw: torch.Tensor
+    tanh_u: torch.Tensor
+    t: torch.Tensor
+    a: torch.Tensor
+    logp: torch.Tensor

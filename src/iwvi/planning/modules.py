@@ -22,6 +22,10 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, ValueEstimators
 
 __all__ = [
+    "ACTOR_STDS",
+    "INITS",
+    "LOG_STD_MAX",
+    "LOG_STD_MIN",
     "SCALE_LB",
     "SCALE_MAPPING",
     "SCALE_MIN",
@@ -43,6 +47,14 @@ SCALE_MIN = 0.01
 """The ``+ 0.01`` of :data:`SCALE_MAPPING` (``biased_softplus``'s default ``min_val``)."""
 SCALE_SHIFT = inv_softplus(1.0 - SCALE_MIN)
 """The ``b`` of :data:`SCALE_MAPPING`: ``softplus(b) + SCALE_MIN = 1``."""
+ACTOR_STDS = ("softplus", "exp_clamp")
+"""The actor's std mappings: ``softplus(x + b) + 0.01`` (:data:`SCALE_MAPPING`) or
+``exp(clamp(x, LOG_STD_MIN, LOG_STD_MAX))`` (the authors' SAC)."""
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+"""The clamp of the log std of the ``exp_clamp`` mapping."""
+INITS = ("default", "xavier")
+"""Initialisations of the SAC networks: PyTorch's default, or Xavier-uniform weights and zero
+biases (the authors' SAC)."""
 
 
 def _runs(columns: Sequence[int]) -> list[tuple[int, int]]:
@@ -101,6 +113,14 @@ class ObservationFeatures(nn.Module):
         return torch.cat((*kept, theta.sin(), theta.cos(), bounded), -1)
 
 
+class _ExpClampScale(nn.Module):
+    """``(loc, exp(clamp(raw, LOG_STD_MIN, LOG_STD_MAX)))`` of an output split in two."""
+
+    def forward(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc, raw = out.chunk(2, -1)
+        return loc, raw.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+
 class _GaussianHead(nn.Module):
     """An MLP on the concatenated inputs whose output is split into ``(loc, scale)``."""
 
@@ -110,6 +130,7 @@ class _GaussianHead(nn.Module):
         action_dim: int,
         hidden: Sequence[int],
         features: ObservationFeatures | None = None,
+        actor_std: str = "softplus",
     ) -> None:
         super().__init__()
         self.features = features
@@ -119,7 +140,10 @@ class _GaussianHead(nn.Module):
             num_cells=list(hidden),
             activation_class=nn.ReLU,
         )
-        self.extractor = NormalParamExtractor(scale_mapping=SCALE_MAPPING, scale_lb=SCALE_LB)
+        if actor_std == "softplus":
+            self.extractor = NormalParamExtractor(scale_mapping=SCALE_MAPPING, scale_lb=SCALE_LB)
+        else:
+            self.extractor = _ExpClampScale()
 
     def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if self.features is None:
@@ -186,6 +210,8 @@ def make_sac_modules(
     action_key: NestedKey = "action",
     angle_dims: Sequence[int] = (),
     angle_turns: float = 2.0,
+    actor_std: str = "softplus",
+    init: str = "default",
 ) -> SACModules:
     """Builds the SAC actor (tanh-Gaussian over the action bounds) and one Q-value network.
 
@@ -197,6 +223,8 @@ def make_sac_modules(
         angle_dims: columns of the concatenated observation both networks read through
             :class:`ObservationFeatures` (``()``: the raw observation, the default).
         angle_turns: the turns the bounded angle feature resolves.
+        actor_std: the actor's std mapping, one of :data:`ACTOR_STDS`.
+        init: the networks' initialisation, one of :data:`INITS`.
 
     Returns:
         :class:`SACModules` with ``actor`` (a ``ProbabilisticActor`` writing ``action_key``),
@@ -212,6 +240,10 @@ def make_sac_modules(
         (torch.Size([3, 1]), torch.Size([3, 1]))
     """
     observation_spec, action_spec = _specs(env_or_specs)
+    if actor_std not in ACTOR_STDS:
+        raise ValueError(f"actor_std={actor_std!r}; expected one of {ACTOR_STDS}")
+    if init not in INITS:
+        raise ValueError(f"init={init!r}; expected one of {INITS}")
     obs_keys = list(obs_keys)
     if not obs_keys:
         raise ValueError("obs_keys is empty; expected at least one observation key")
@@ -221,7 +253,7 @@ def make_sac_modules(
 
     features = ObservationFeatures(obs_dim, angle_dims, angle_turns) if angle_dims else None
     head = TensorDictModule(
-        _GaussianHead(obs_dim, action_dim, hidden, features),
+        _GaussianHead(obs_dim, action_dim, hidden, features, actor_std),
         in_keys=obs_keys,
         out_keys=["loc", "scale"],
     )
@@ -243,6 +275,11 @@ def make_sac_modules(
     else:
         q_net = _FeatureQValue(features, action_dim, hidden)
     qvalue = ValueOperator(q_net, in_keys=[*obs_keys, action_key])
+    if init == "xavier":
+        for module in (*head.modules(), *q_net.modules()):
+            if isinstance(module, nn.Linear):
+                nn.init.xavier_uniform_(module.weight)
+                nn.init.zeros_(module.bias)
     return SACModules(actor, qvalue, features)
 
 

@@ -41,6 +41,8 @@ class SACUpdate:
         action_key: where the action is.
         batch_size: transitions per step.
         bf16: whether ``fused`` runs its hidden layers in bfloat16.
+        critic_first: step the critics before the actor's loss is computed (the authors'
+            order) instead of one step on both losses of the same networks.
 
     Example:
         >>> from iwvi.planning import SACConfig
@@ -62,11 +64,14 @@ class SACUpdate:
         action_key: NestedKey,
         batch_size: int,
         bf16: bool = False,
+        critic_first: bool = False,
     ) -> None:
         self.loss_module, self.optimizer = loss_module, optimizer
         self.target_updater, self.fused, self.features = target_updater, fused, features
         self.obs_keys, self.action_key = list(obs_keys), action_key
-        self.batch_size, self.bf16 = batch_size, bf16
+        self.batch_size, self.bf16, self.critic_first = batch_size, bf16, critic_first
+        self.actor_parameters = list(loss_module.actor_network_params.values(True, True))
+        self.critic_parameters = list(loss_module.qvalue_network_params.values(True, True))
 
     @classmethod
     def build(
@@ -84,7 +89,14 @@ class SACUpdate:
         device = torch.device(env.device if env.device is not None else "cpu")
         angles = resolve_angle_dims(env, config.angle_features, angle_dims)
         nets = make_sac_modules(
-            env, obs_keys, config.hidden, action_key, angles, config.angle_turns
+            env,
+            obs_keys,
+            config.hidden,
+            action_key,
+            angles,
+            config.angle_turns,
+            actor_std=config.actor_std,
+            init=config.init,
         )
         loss = make_sac_loss(nets, env.action_spec_unbatched, config.alpha, gamma, device)
         updater = SoftUpdate(loss, tau=config.tau)
@@ -92,7 +104,10 @@ class SACUpdate:
         optimizer = make_sac_optimizer(loss, config.actor_lr, config.critic_lr, fused=fused)
         bf16 = fused and (native_bf16(device) if config.bf16 is None else config.bf16)
         low, high = action_bounds(env.action_spec)
-        grads = FusedSACGradients.from_sac_loss(loss, low, high, gamma, bf16) if fused else None
+        grads = None
+        if fused:
+            grads = FusedSACGradients.from_sac_loss(loss, low, high, gamma, bf16, config.actor_std)
+        critic_first = config.update_order == "critic_first"
         return cls(
             loss,
             optimizer,
@@ -103,6 +118,7 @@ class SACUpdate:
             action_key,
             config.batch_size,
             bf16,
+            critic_first,
         )
 
     def __call__(
@@ -119,21 +135,40 @@ class SACUpdate:
                     obs=self.features(batches.obs), next_obs=self.features(batches.next_obs)
                 )
         total: dict[str, torch.Tensor] = {}
+        between = self.step_critics if self.critic_first else None
         with torch_threads(threads):
             for i in range(num_updates):
                 if self.fused is not None:
-                    losses = self.fused(SACBatch(*(x[i] for x in batches)))
+                    losses = self.fused(SACBatch(*(x[i] for x in batches)), between=between)
                 else:
                     losses = self.sacloss_backward(batch[i])
-                self.optimizer.step()
+                self.optimizer.step()  # after step_critics: the actor's step alone
                 self.target_updater.step()
                 for key, value in losses.items():
                     total[key] = total[key] + value if key in total else value
         return {key: value / num_updates for key, value in total.items()}
 
+    def step_critics(self) -> None:
+        """One optimiser step of the critics alone (the actor's gradients of an earlier
+        step are dropped first), then the critics' gradients cleared."""
+        for parameter in self.actor_parameters:
+            parameter.grad = None
+        self.optimizer.step()
+        for parameter in self.critic_parameters:
+            parameter.grad = None
+
     def sacloss_backward(self, batch: TensorDictBase) -> dict[str, torch.Tensor]:
-        """The reference path: ``SACLoss`` on one batch and autograd's gradients."""
-        self.optimizer.zero_grad()
+        """The reference path: ``SACLoss`` on one batch and autograd's gradients (with
+        ``critic_first``, the critic loss's gradients and step first, then the actor loss's
+        gradients of a second ``SACLoss`` pass)."""
+        self.optimizer.zero_grad(set_to_none=True)
         out = self.loss_module(batch).select("loss_actor", "loss_qvalue")
-        (out["loss_actor"] + out["loss_qvalue"]).backward()
-        return {key: value.detach() for key, value in out.items()}
+        if not self.critic_first:
+            (out["loss_actor"] + out["loss_qvalue"]).backward()
+            return {key: value.detach() for key, value in out.items()}
+        out["loss_qvalue"].backward()
+        self.step_critics()
+        self.optimizer.zero_grad(set_to_none=True)
+        actor = self.loss_module(batch)["loss_actor"]
+        actor.backward()
+        return {"loss_actor": actor.detach(), "loss_qvalue": out["loss_qvalue"].detach()}

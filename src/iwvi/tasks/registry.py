@@ -34,7 +34,7 @@ _OPTIONAL: dict[str, tuple[str, str]] = {
 
 # Settings of the authors' code where it departs from the paper's appendix.
 _VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
-    "pendulum": {"paper": {}, "ref": {}},
+    "pendulum": {"paper": {}, "ref": {}, "authors": {}},
     "cartpole": {
         "paper": {},
         "ref": {"pole_length_range": (0.3, 0.4), "initial_law": "ref"},
@@ -61,7 +61,7 @@ def register_family(name: str, family_cls: type[TaskFamily]) -> None:
     if not (isinstance(family_cls, type) and issubclass(family_cls, TaskFamily)):
         raise TypeError(f"family_cls must be a TaskFamily subclass, got {family_cls!r}")
     _FAMILIES[name] = family_cls
-    _VARIANTS.setdefault(name, {"paper": {}})
+    _VARIANTS.setdefault(name, {"paper": {}, "authors": {}})
 
 
 def available_families() -> list[str]:
@@ -114,7 +114,9 @@ def make_family(name: str, variant: str = "paper", **overrides: Any) -> TaskFami
         name: a registered family (``"pendulum"``, ``"cartpole"`` or one of yours), an
             import path ``"my_module:MyFamily"`` (a module of the working directory or of
             ``PYTHONPATH``), or an installed entry point of ``iwvi.task_families``.
-        variant: ``"paper"`` (the paper's appendix) or ``"ref"`` (the authors' code).
+        variant: ``"paper"`` (the paper's appendix), ``"ref"`` (the authors' parameter and
+            initial laws) or ``"authors"`` (the authors' environment as a whole, the one
+            ``preset=paper`` runs; a family without one of its own is its paper variant).
         **overrides: constructor arguments that replace the variant's values.
 
     Example:
@@ -124,7 +126,7 @@ def make_family(name: str, variant: str = "paper", **overrides: Any) -> TaskFami
         UniformBox(viscosity=[0, 1])
     """
     family_cls = family_class(name)
-    variants = _VARIANTS.get(name, {"paper": {}})
+    variants = _VARIANTS.get(name, {"paper": {}, "authors": {}})
     if variant not in variants:
         raise ValueError(
             f"variant={variant!r} for task {name!r}; expected one of {sorted(variants)}"

@@ -273,6 +273,7 @@ class RunContext:
                 "action",
                 angles,
                 sac.angle_turns,
+                actor_std=sac.actor_std,
             )
         load_actor(nets.actor, state.policy_state)
         return nets.actor.to(self.device)

@@ -49,11 +49,13 @@ FORMER_BEHAVIOUR = {
     "objective.accept_if_not_worse": False,
     "bounds.oracle_best_iterate": False,
     "objective.mm_test": "policy",
+    "penalty.model_loss_weighting": "joint",
 }
 """Fields added with a default that changed what a run does, and the value that gives the
 behaviour of runs saved before they existed (the first four: commit b9dc89a; the next three:
-the monotone MM loop; then the oracle's best iterate; the last: the MM test over the whole
-iteration). Other added fields default to the earlier behaviour."""
+the monotone MM loop; then the oracle's best iterate; then the MM test over the whole iteration;
+the last: eq. 6's per-task weighting of ℓ̃). Other added fields default to the earlier
+behaviour."""
 
 
 def config_conflicts(
