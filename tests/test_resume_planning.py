@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 import torch
 
-from conftest import TINY_ORACLE_SAC, make_trainer, tiny_config
+from conftest import TINY_ORACLE_SAC, assert_same_results, make_trainer, tiny_config
 from iwvi.planning import ObjectiveEstimator, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
@@ -25,27 +25,30 @@ def make_planner(seed: int = 3) -> SACPlanner:
 
 
 def test_planner_resumes_an_interrupted_call_from_its_checkpoint(tmp_path):
-    saved = []
+    saved = []  # each state through a real (weights_only) checkpoint file, when it is taken
+    path = tmp_path / "progress.pt"
+
+    def checkpoint(state):
+        save_checkpoint({"planner": state}, path)
+        saved.append(load_checkpoint(path)["planner"])
+
     reference = make_planner()
-    full = reference.train(progress=False, checkpoint=saved.append, checkpoint_every=32)
+    full = reference.train(progress=False, checkpoint=checkpoint, checkpoint_every=32)
     assert [s["planner"]["transitions"] for s in saved] == [32, 64]
 
-    # the state goes through a real (weights_only) checkpoint file
-    path = tmp_path / "progress.pt"
-    save_checkpoint({"planner": saved[0]}, path)
     resumed = make_planner()
-    resumed.load_phase_state(load_checkpoint(path)["planner"])
+    resumed.load_phase_state(saved[0])
     assert resumed.transitions == 32 and len(resumed.replay_buffer) == 32
     stats = resumed.train(progress=False)
 
     assert stats["transitions"] == full["transitions"] == SAC.total_transitions
-    assert stats["updates"] == full["updates"]
-    assert stats["objective_checks"] == full["objective_checks"]
-    # the checks before the checkpoint are the uninterrupted run's, bit for bit
-    before = [c for c in reference.checks if c.transitions <= 32]
-    assert resumed.checks[: len(before)] == before
-    # the best iterate is chosen among all checks, old and new
-    assert resumed.kept_check == max(resumed.checks, key=lambda c: c.mean)
+    # the envs, running episodes and random streams were carried: the call ends as the
+    # uninterrupted one did, bit for bit (its checks, losses, returns and networks)
+    assert resumed.checks == reference.checks and resumed.kept_check == reference.kept_check
+    for key in full.keys() - {"seconds"}:
+        assert stats[key] == full[key] or (stats[key] != stats[key] and full[key] != full[key]), key
+    mine, theirs = resumed.policy_state(), reference.policy_state()
+    assert all(torch.equal(mine[k], theirs[k]) for k in theirs)
 
 
 def test_negative_checkpoint_interval_is_a_named_error():
@@ -80,13 +83,7 @@ def test_a_run_killed_inside_planning_resumes_there(tmp_path):
     assert written["phase_progress"]["phase"] == "it1/planning"
 
     results = make_trainer(config, tmp_path / "b").train()
-    record = results["iterations"]["1"]
-    assert results["phases"]["it1/planning"]["resumed_at"] == [writes[-1]] == [80]
-    assert record["planning"]["transitions"] == 160
-    checks = record["objective"]["checks"]
-    expected = uninterrupted["iterations"]["1"]["objective"]["checks"]
-    assert len(checks) == len(expected)
-    before = [check for check in expected if check["transitions"] <= 80]  # before the kill
-    assert before and checks[: len(before)] == before
+    assert results["phases"]["it1/planning"].pop("resumed_at") == [writes[-1]] == [80]
     assert load_checkpoint(tmp_path / "b" / "checkpoint.pt")["phase_progress"] is None
-    assert torch.isfinite(torch.tensor(record["eval"]["per_task"])).all()
+    # the resumed run ends bit-identical to the uninterrupted one: every check, loss, return
+    assert_same_results(results, uninterrupted)

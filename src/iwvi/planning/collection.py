@@ -1,4 +1,5 @@
-"""The planner's collection: TorchRL's ``Collector`` yielding one env step at a time.
+"""The planner's collection: TorchRL's ``Collector`` yielding one env step at a time, with
+the tensordict the next step starts from kept, so that a checkpoint can carry it.
 
 ``python -m benchmarks.bench_collector`` measures it against a hand loop (policy,
 ``env.step_and_maybe_reset``, returns summed by hand): about 2 ms more per step of 8
@@ -9,14 +10,42 @@ its 8 fused SAC updates), so the planner uses it (a hand loop would stay only ab
 from __future__ import annotations
 
 import weakref
+from typing import Any
 
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, RewardSum, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-__all__ = ["StepCollector"]
+__all__ = ["CarryingEnv", "StepCollector"]
+
+
+class CarryingEnv(TransformedEnv):
+    """A ``TransformedEnv`` that keeps what its last ``step_and_maybe_reset`` (or ``reset``)
+    handed on: the tensordict the next step starts from, after the resets of the episodes
+    that ended (:attr:`carry`). Built with ``start``, its first ``reset`` returns ``start``
+    instead of resetting, so a collector built on it continues where ``start`` was taken.
+    """
+
+    def __init__(self, env: EnvBase, transform, start: TensorDictBase | None = None) -> None:
+        super().__init__(env, transform)
+        self.start = start
+        self.carry: TensorDictBase | None = None
+
+    def reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        if self.start is not None:
+            out, self.start = self.start.clone(), None
+        else:
+            out = super().reset(tensordict, **kwargs)
+        self.carry = out
+        return out
+
+    def step_and_maybe_reset(
+        self, tensordict: TensorDictBase
+    ) -> tuple[TensorDictBase, TensorDictBase]:
+        tensordict, self.carry = super().step_and_maybe_reset(tensordict)
+        return tensordict, self.carry
 
 
 class StepCollector:
@@ -34,6 +63,8 @@ class StepCollector:
         env: a TorchRL env with ``batch_size == [B]``.
         policy: the acting policy (its parameters are used in place, not copied).
         random_transitions: uniform random transitions before the policy acts.
+        carry: a :meth:`carry_state` to continue from (the envs' states, the running
+            returns, the episodes' step counts), instead of resetting every env.
 
     Example:
         >>> from torchrl.collectors import RandomPolicy
@@ -50,14 +81,22 @@ class StepCollector:
     """Where a step's running episode return is (``RewardSum``'s default key)."""
 
     def __init__(
-        self, env: EnvBase, policy: TensorDictModuleBase, random_transitions: int = 0
+        self,
+        env: EnvBase,
+        policy: TensorDictModuleBase,
+        random_transitions: int = 0,
+        carry: dict[str, Any] | None = None,
     ) -> None:
         num_envs = env.batch_size.numel()
         random_frames = -(-max(random_transitions, 0) // num_envs) * num_envs
+        start = None
+        if carry is not None:
+            start = TensorDict(carry, batch_size=env.batch_size, device=env.device)
+        self.env = CarryingEnv(env, RewardSum(), start)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             # the collector tries the policy once: no draw from the exploration stream
             collector = Collector(
-                TransformedEnv(env, RewardSum()),
+                self.env,
                 policy,
                 frames_per_batch=num_envs,
                 total_frames=-1,
@@ -72,6 +111,11 @@ class StepCollector:
     def step(self) -> TensorDictBase:
         """The next env step's transitions (with ``("next", "episode_reward")``)."""
         return next(self._batches).reshape(-1)
+
+    def carry_state(self) -> dict[str, Any]:
+        """A copy of what the next step starts from, as nested dicts of tensors (what a
+        checkpoint holds; ``StepCollector(..., carry=...)`` continues from it)."""
+        return self.env.carry.clone().to_dict()
 
     def close(self) -> None:
         """Stops the collector (the env stays open)."""

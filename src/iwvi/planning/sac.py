@@ -296,10 +296,14 @@ class SACPlanner:
 
     def load_phase_state(self, state: Mapping[str, Any]) -> None:
         """Takes over an interrupted :meth:`train` call from its ``checkpoint`` state
-        (networks, Adam, replay buffer, random streams, checks, sums); the next :meth:`train`
-        finishes it, with fresh episodes (so not bit-identical to an uninterrupted call)."""
+        (networks, Adam, replay buffer, the envs' states and running episodes, random
+        streams, checks, sums); the next :meth:`train` finishes it as the uninterrupted call
+        would have, bit for bit (a state saved before the collector's carry was checkpointed
+        resumes with fresh episodes)."""
         self.load_state_dict(state["planner"])
         self.replay_buffer.load_state_dict(state["replay_buffer"])
+        if state.get("collector") is not None:  # the envs where the call left them
+            self._steps = self._step_collector(state["collector"])
         load_rng_state(state["rng"], self.device, self.env)
         self._warm = bool(state["warm"])
         self._resumed = TrainProgress.from_state_dict(state["progress"], self.device)
@@ -314,6 +318,7 @@ class SACPlanner:
             "warm": self._warm,
             "progress": run.state_dict(seconds),
             "divergence": self.divergence_counts(),
+            "collector": None if self._steps is None else self._steps.carry_state(),
         }
 
     def divergence_counts(self) -> dict[str, int]:
@@ -365,12 +370,17 @@ class SACPlanner:
     def _collect(self) -> TensorDictBase:
         """One env step: stores its ``B`` transitions and returns them (with the returns)."""
         if self._steps is None:
-            warmup = self.config.warmup_transitions - self.transitions
-            self._steps = StepCollector(self.env, self.policy, random_transitions=warmup)
+            self._steps = self._step_collector()
         td = self._steps.step()
         self.replay_buffer.extend(td.select(*self._keys))
         self.transitions += self.num_envs
         return td
+
+    def _step_collector(self, carry: dict[str, Any] | None = None) -> StepCollector:
+        """The collector of this call: random actions for what is left of the warm-up, and
+        the envs as ``carry`` left them (``None``: fresh episodes)."""
+        warmup = self.config.warmup_transitions - self.transitions
+        return StepCollector(self.env, self.policy, random_transitions=warmup, carry=carry)
 
     def update(self, num_updates: int = 1) -> dict[str, torch.Tensor]:
         """Takes ``num_updates`` gradient steps on fresh replay samples (one draw for all),
