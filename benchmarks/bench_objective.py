@@ -21,7 +21,7 @@ import torch
 
 from benchmarks.common import peak_rss_mb, setup
 from iwvi.config import BeliefConfig, ObjectiveConfig
-from iwvi.envs import SimulationBAMDPEnv
+from iwvi.envs import LearnedBAMDP, SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
 from iwvi.planning import ObjectiveEstimator, SACConfig, SACPlanner, stratified_tasks
 from iwvi.tasks import ViscousPendulum
@@ -37,16 +37,8 @@ def sim_env(model: BAMDPModel, batch: int) -> SimulationBAMDPEnv:
     loc, log_var = torch.randn(NUM_TASKS, 1, generator=gen), torch.full((NUM_TASKS, 1), -6.0)
     belief = make_belief(BeliefConfig(), model.decoder, torch.zeros(1), torch.zeros(1), 200)
     tasks = stratified_tasks(batch, NUM_TASKS) if batch > 8 else None
-    return SimulationBAMDPEnv(
-        family,
-        model,
-        loc,
-        log_var,
-        belief,
-        batch_size=[batch],
-        state_bound=torch.tensor([300.0, 40.0]),
-        task_assignment=tasks,
-    )
+    bamdp = LearnedBAMDP(family, model, loc, log_var, belief, torch.tensor([300.0, 40.0]))
+    return SimulationBAMDPEnv(bamdp, batch_size=[batch], task_assignment=tasks)
 
 
 def phase_seconds(

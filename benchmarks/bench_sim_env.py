@@ -18,7 +18,7 @@ from torchrl.envs.utils import RandomPolicy
 from benchmarks.belief_reference import BruteForceBelief
 from benchmarks.common import peak_rss_mb, print_table, setup
 from iwvi.config import BeliefConfig
-from iwvi.envs import SimulationBAMDPEnv
+from iwvi.envs import LearnedBAMDP, SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
 from iwvi.tasks import ViscousPendulum
 from iwvi.trainers.builders import make_belief
@@ -26,15 +26,15 @@ from iwvi.trainers.builders import make_belief
 
 def sim_env(batch: int, belief) -> SimulationBAMDPEnv:
     torch.manual_seed(0)
-    return SimulationBAMDPEnv(
+    bamdp = LearnedBAMDP(
         ViscousPendulum(),
         MODEL,
         torch.randn(100, 1),
         torch.full((100, 1), -6.0),
         belief,
-        batch_size=[batch],
-        state_bound=torch.tensor([300.0, 40.0]),
+        torch.tensor([300.0, 40.0]),
     )
+    return SimulationBAMDPEnv(bamdp, batch_size=[batch])
 
 
 def rate(env: SimulationBAMDPEnv, steps: int) -> float:

@@ -62,17 +62,13 @@ def register_prediction_hooks(trainer: Trainer, config: PolicyEvaluationRunConfi
         label = labels[phase.name]
         params = state.data["task_params"][:, 0]
         prediction = predict_behaviour(
-            family,
-            state.model,
-            state.task_loc,
+            context.learned_bamdp(state),
             params,
-            context.belief(state),
             state.target_policy,
             config.prediction.initial_state,
             samples=config.prediction.samples,
             gamma=config.gamma,
             seed=config.seed,
-            state_bound=state.state_bound,
         )
         summary = prediction.summary()
         state.results.setdefault("prediction", {})[label] = summary

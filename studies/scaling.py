@@ -155,22 +155,22 @@ def belief_update(sizes: dict[str, int], kind: str) -> tuple[Callable[[], object
 def sim_env_step(sizes: dict[str, int], kind: str) -> tuple[Callable[[], object], int]:
     from torchrl.envs.utils import RandomPolicy
 
-    from iwvi.envs import SimulationBAMDPEnv
+    from iwvi.envs import LearnedBAMDP, SimulationBAMDPEnv
     from iwvi.models import BAMDPModel, ModelConfig
     from iwvi.tasks import ViscousPendulum
 
     b, m, z_dim = sizes["B"], sizes["M"], sizes["z"]
     model = BAMDPModel(S_DIM, A_DIM, ModelConfig(z_dim=z_dim))
     updater = make_updater(kind, z_dim, model.decoder)
-    env = SimulationBAMDPEnv(
+    bamdp = LearnedBAMDP(
         ViscousPendulum(),
         model,
         torch.randn(m, z_dim),
         torch.full((m, z_dim), -6.0),
         updater,
-        batch_size=[b],
-        state_bound=torch.tensor([300.0, 40.0]),
+        torch.tensor([300.0, 40.0]),
     )
+    env = SimulationBAMDPEnv(bamdp, batch_size=[b])
     policy = RandomPolicy(env.action_spec)
     td = env.reset()
 

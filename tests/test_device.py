@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs
 
 from conftest import tiny_config
 from iwvi.data import collect_offline_dataset
-from iwvi.envs import SimulationBAMDPEnv
+from iwvi.envs import LearnedBAMDP, SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.planning import SACConfig, SACPlanner
@@ -28,14 +28,10 @@ def test_envs_on_cuda():
     check_env_specs(TaskFamilyEnv(family, batch_size=[8], device="cuda"))
     model = BAMDPModel(2, 1).cuda()
     belief = GridBelief(model.decoder, torch.zeros(1, device="cuda"), torch.zeros(1, device="cuda"))
-    sim = SimulationBAMDPEnv(
-        family,
-        model,
-        torch.zeros(5, 1, device="cuda"),
-        torch.zeros(5, 1, device="cuda"),
-        belief,
-        batch_size=[8],
+    bamdp = LearnedBAMDP(
+        family, model, torch.zeros(5, 1, device="cuda"), torch.zeros(5, 1, device="cuda"), belief
     )
+    sim = SimulationBAMDPEnv(bamdp, batch_size=[8])
     check_env_specs(sim)
     assert sim.rollout(3).device.type == "cuda"
 

@@ -7,7 +7,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from iwvi.envs import SimulationBAMDPEnv
+from iwvi.envs import LearnedBAMDP, SimulationBAMDPEnv
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.planning import (
@@ -76,9 +76,8 @@ def sim_env(batch, seed=0, tasks=None):
     loc = torch.linspace(-1, 1, 5).unsqueeze(-1)
     log_var = torch.full((5, 1), -2.0)
     belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=16)
-    return SimulationBAMDPEnv(
-        family, model, loc, log_var, belief, batch_size=[batch], task_assignment=tasks
-    )
+    bamdp = LearnedBAMDP(family, model, loc, log_var, belief)
+    return SimulationBAMDPEnv(bamdp, batch_size=[batch], task_assignment=tasks)
 
 
 def test_discounting_stops_at_each_episodes_first_done():

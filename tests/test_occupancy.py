@@ -4,6 +4,7 @@ import pytest
 import torch
 from tensordict.nn import TensorDictModule
 
+from iwvi.envs import LearnedBAMDP
 from iwvi.envs.occupancy import collect_simulated_occupancy
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
@@ -59,7 +60,9 @@ def collect(parts, num_tasks=100, horizon=HORIZON, **kwargs):
     family.horizon = horizon
     loc = torch.zeros(num_tasks, 1)
     kwargs = {"num_transitions": 200, "gamma": GAMMA, "seed": 0, **kwargs}
-    return collect_simulated_occupancy(family, model, loc, loc, belief, policy, **kwargs)
+    return collect_simulated_occupancy(
+        LearnedBAMDP(family, model, loc, loc, belief), policy, **kwargs
+    )
 
 
 def summary(data) -> tuple[float, float, float, float]:

@@ -14,7 +14,7 @@ from conftest import CONFIG_DIR
 from iwvi.config import FitConfig, RunConfig
 from iwvi.config.hydra import to_run_config
 from iwvi.data import collect_offline_dataset
-from iwvi.envs import collect_simulated_occupancy
+from iwvi.envs import LearnedBAMDP, collect_simulated_occupancy
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.objectives.penalty import min_nll, model_nll, transition_nll
@@ -82,9 +82,8 @@ def test_the_first_occupancy_episode_of_each_task_starts_at_rest():
     loc = torch.zeros(3, 1)
     for first_start in ("rest", "initial_law"):
         seen.clear()
-        collect_simulated_occupancy(
-            family, model, loc, loc, belief, policy, first_start=first_start, **common
-        )
+        bamdp = LearnedBAMDP(family, model, loc, loc, belief)
+        collect_simulated_occupancy(bamdp, policy, first_start=first_start, **common)
         first = seen[0]  # sub-env k·M + m runs task m: the first M are each task's first
         at_rest = (first == torch.tensor([math.pi, 0.0])).all(-1)
         expected = [True] * 3 + [False] * 3 if first_start == "rest" else [False] * 6

@@ -142,7 +142,7 @@ def _penalised_rollout(**kwargs):
     """Seeded 20-step rollout of a small simulation env with the constant penalty 3."""
     from tensordict.nn import TensorDictModule
 
-    from iwvi.envs import SimulationBAMDPEnv
+    from iwvi.envs import LearnedBAMDP, SimulatedReward, SimulationBAMDPEnv
     from iwvi.models.belief import GridBelief
 
     torch.manual_seed(0)
@@ -151,18 +151,15 @@ def _penalised_rollout(**kwargs):
     penalty = TensorDictModule(
         lambda s: torch.full_like(s[..., :1], 3.0), ["observation"], ["penalty"]
     )
-    env = SimulationBAMDPEnv(
+    bamdp = LearnedBAMDP(
         ViscousPendulum(),
         model,
         torch.zeros(3, 1),
         torch.zeros(3, 1),
         belief,
-        batch_size=[32],
-        state_bound=torch.tensor([4.0, 6.0]),
-        penalty=penalty,
-        penalty_coef=0.5,
-        **kwargs,
+        torch.tensor([4.0, 6.0]),
     )
+    env = SimulationBAMDPEnv(bamdp, batch_size=[32], reward=SimulatedReward(penalty, 0.5, **kwargs))
     env.set_seed(0)
     torch.manual_seed(1)
     return env.rollout(20, break_when_any_done=False)
@@ -170,7 +167,7 @@ def _penalised_rollout(**kwargs):
 
 def test_penalty_shift_and_divergence_modes_of_the_simulated_reward():
     plain = _penalised_rollout()
-    shifted = _penalised_rollout(penalty_shift=1.0, divergence_mode="add")
+    shifted = _penalised_rollout(shift=1.0, divergence_mode="add")
     assert (plain["observation"] == shifted["observation"]).all()  # same trajectories
     diverged = plain["next", "terminated"].squeeze(-1)
     assert diverged.any() and (~diverged).any()

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from conftest import REPO
+from iwvi.envs import LearnedBAMDP
 from iwvi.evaluation import discounted_returns
 from iwvi.evaluation.controllers import PendulumSwingUp, pendulum_swing_up_policy
 from iwvi.evaluation.prediction import predict_behaviour
@@ -16,24 +17,22 @@ from iwvi.models.belief import GridBelief
 from iwvi.tasks import ViscousPendulum
 
 
-def _predict(samples=3, steps=20, seed=0, **kwargs):
+def _predict(samples=3, steps=20, seed=0, state_bound=None):
     torch.manual_seed(0)
     family, model = ViscousPendulum(), BAMDPModel(2, 1)
     params = torch.tensor([[0.0], [0.05], [0.1], [0.2]])
     belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
     start = torch.tensor([math.pi, 0.0])
+    loc = torch.randn(4, 1)
+    bamdp = LearnedBAMDP(family, model, loc, torch.zeros_like(loc), belief, state_bound)
     out = predict_behaviour(
-        family,
-        model,
-        torch.randn(4, 1),
+        bamdp,
         params,
-        belief,
         pendulum_swing_up_policy(),
         start,
         samples=samples,
         steps=steps,
         seed=seed,
-        **kwargs,
     )
     return family, params, start, out
 
@@ -77,16 +76,9 @@ def test_bad_arguments_are_named():
         _predict(samples=0)
     family, model = ViscousPendulum(), BAMDPModel(2, 1)
     belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
+    bamdp = LearnedBAMDP(family, model, torch.zeros(2, 1), torch.zeros(2, 1), belief)
     with pytest.raises(ValueError, match="initial_state"):
-        predict_behaviour(
-            family,
-            model,
-            torch.zeros(2, 1),
-            torch.zeros(2, 1),
-            belief,
-            pendulum_swing_up_policy(),
-            torch.zeros(3),
-        )
+        predict_behaviour(bamdp, torch.zeros(2, 1), pendulum_swing_up_policy(), torch.zeros(3))
 
 
 @pytest.mark.slow
@@ -143,7 +135,8 @@ def test_planned_return_error_pairs_real_and_predicted_runs_of_each_task():
     belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
     policy, loc = pendulum_swing_up_policy(), torch.randn(3, 1)
     before = torch.get_rng_state()
-    out = planned_return_error(family, model, loc, params, belief, policy, seed=4)
+    bamdp = LearnedBAMDP(family, model, loc, torch.zeros_like(loc), belief)
+    out = planned_return_error(bamdp, params, policy, seed=4)
     assert torch.equal(torch.get_rng_state(), before)  # the global stream is untouched
     # one start per task, shared by the real and the simulated run
     assert torch.equal(out.real[:, 0], out.simulated[:, 0, 0])

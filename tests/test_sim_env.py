@@ -6,14 +6,14 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from iwvi.data import collect_offline_dataset
-from iwvi.envs import SimulationBAMDPEnv, offline_state_bound
+from iwvi.envs import LearnedBAMDP, SimulatedReward, SimulationBAMDPEnv, offline_state_bound
 from iwvi.envs.stopping import GeometricStopping
 from iwvi.models import BAMDPModel
 from iwvi.models.belief import GridBelief
 from iwvi.tasks import CartpoleSwingUp, ViscousPendulum
 
 
-def make_env(batch, family=None, **kwargs):
+def make_env(batch, family=None, state_bound=None, **kwargs):
     family = family or ViscousPendulum()
     torch.manual_seed(0)
     z_dim = 1 if family.state_dim == 2 else 2
@@ -25,7 +25,8 @@ def make_env(batch, family=None, **kwargs):
     loc = torch.linspace(-1, 1, 5).unsqueeze(-1).expand(5, z_dim).clone()
     log_var = torch.full((5, z_dim), -4.0)
     belief = GridBelief(model.decoder, torch.zeros(z_dim), torch.zeros(z_dim))
-    return SimulationBAMDPEnv(family, model, loc, log_var, belief, batch_size=[batch], **kwargs)
+    bamdp = LearnedBAMDP(family, model, loc, log_var, belief, state_bound)
+    return SimulationBAMDPEnv(bamdp, batch_size=[batch], **kwargs)
 
 
 @pytest.mark.parametrize("batch", [1, 256])
@@ -63,7 +64,7 @@ def test_penalised_reward_and_horizon():
     penalty = TensorDictModule(ConstantPenalty(), in_keys=["observation"], out_keys=["penalty"])
     bound = torch.tensor([1e3, 1e3])
     plain = make_env(16, state_bound=bound)
-    penalised = make_env(16, state_bound=bound, penalty=penalty, penalty_coef=0.5)
+    penalised = make_env(16, state_bound=bound, reward=SimulatedReward(penalty, coef=0.5))
     plain.set_seed(0)
     penalised.set_seed(0)
     torch.manual_seed(0)
@@ -91,7 +92,9 @@ def test_non_finite_predictions_count_as_divergence():
 
 
 def test_divergence_is_clipped_terminated_and_punished():
-    env = make_env(64, state_bound=torch.tensor([0.5, 0.5]), divergence_reward=-200.0)
+    env = make_env(
+        64, state_bound=torch.tensor([0.5, 0.5]), reward=SimulatedReward(divergence_reward=-200.0)
+    )
     env.set_seed(0)
     rollout = env.rollout(5, break_when_any_done=False)
     term = rollout["next", "terminated"].squeeze(-1)
@@ -118,15 +121,16 @@ def test_geometric_stopping_gives_discounted_episode_lengths():
 
 
 def test_bad_arguments():
+    model = BAMDPModel(2, 1)
+    bamdp = LearnedBAMDP(
+        ViscousPendulum(), model, torch.zeros(2, 1), torch.zeros(2, 1), GridBelief(model.decoder)
+    )
     with pytest.raises(ValueError, match="one dimension"):
-        make_env(1).__class__(
-            ViscousPendulum(),
-            BAMDPModel(2, 1),
-            torch.zeros(2, 1),
-            torch.zeros(2, 1),
-            GridBelief(BAMDPModel(2, 1).decoder),
-            batch_size=[2, 2],
-        )
+        SimulationBAMDPEnv(bamdp, batch_size=[2, 2])
+    with pytest.raises(ValueError, match=r"must both be \[M, z_dim\]"):
+        LearnedBAMDP(ViscousPendulum(), model, torch.zeros(2), torch.zeros(2), bamdp.belief)
+    with pytest.raises(ValueError, match="divergence_mode='subtract'"):
+        SimulatedReward(divergence_mode="subtract")
     with pytest.raises(ValueError, match="task_assignment must index"):
         make_env(3, task_assignment=torch.tensor([0, 1, 7]))
     td = TensorDict(batch_size=[])

@@ -7,11 +7,9 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
+from iwvi.envs.bamdp import LearnedBAMDP
 from iwvi.envs.simulation import SimulationBAMDPEnv
 from iwvi.envs.stopping import GeometricStopping
-from iwvi.models.bamdp import BAMDPModel
-from iwvi.models.belief import BeliefUpdater
-from iwvi.tasks.base import TaskFamily
 
 __all__ = ["OCCUPANCY_SCHEMES", "collect_simulated_occupancy"]
 
@@ -21,16 +19,11 @@ _KEYS = ["observation", "action", ("next", "observation"), "z", "task_loc", "ste
 
 @torch.no_grad()
 def collect_simulated_occupancy(
-    family: TaskFamily,
-    model: BAMDPModel,
-    task_loc: torch.Tensor,
-    task_log_var: torch.Tensor,
-    belief: BeliefUpdater,
+    bamdp: LearnedBAMDP,
     policy: TensorDictModuleBase,
     num_transitions: int,
     gamma: float = 0.99,
     oversample: int = 4,
-    state_bound: torch.Tensor | None = None,
     seed: int = 0,
     scheme: str = "window",
     envs_per_task: int | None = None,
@@ -38,7 +31,8 @@ def collect_simulated_occupancy(
 ) -> TensorDict:
     """Draws ``num_transitions`` samples of ``d̂^π_{θ, z=μ_m}(s, a)`` for every task ``m``.
 
-    All tasks roll out together in one batched :class:`~iwvi.envs.SimulationBAMDPEnv`, each
+    All tasks of ``bamdp`` (:class:`~iwvi.envs.LearnedBAMDP`) roll out together in one
+    batched :class:`~iwvi.envs.SimulationBAMDPEnv`, each
     sub-env with ``z = μ_m``, no penalty and the stochastic policy; every episode stops with
     probability ``1 − gamma`` after each step (:class:`~iwvi.envs.GeometricStopping`), at the
     horizon, or when it diverges, and the sub-env then restarts from the family's initial law.
@@ -69,6 +63,7 @@ def collect_simulated_occupancy(
     sample in its episode, ``[M, N, 1]``).
 
     Example:
+        >>> from iwvi.envs import LearnedBAMDP
         >>> from iwvi.models import BAMDPModel
         >>> from iwvi.models.belief import GridBelief
         >>> from iwvi.tasks import ViscousPendulum
@@ -76,8 +71,9 @@ def collect_simulated_occupancy(
         >>> model = BAMDPModel(2, 1)
         >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=8)
         >>> still = TensorDictModule(lambda s: 0 * s[..., :1], ["observation"], ["action"])
-        >>> d = collect_simulated_occupancy(ViscousPendulum(), model, torch.zeros(3, 1),
-        ...     torch.zeros(3, 1), belief, still, num_transitions=5, scheme="episodes")
+        >>> bamdp = LearnedBAMDP(ViscousPendulum(), model, torch.zeros(3, 1), torch.zeros(3, 1),
+        ...     belief)
+        >>> d = collect_simulated_occupancy(bamdp, still, num_transitions=5, scheme="episodes")
         >>> d.batch_size
         torch.Size([3, 5])
     """
@@ -87,6 +83,7 @@ def collect_simulated_occupancy(
         raise ValueError(f"oversample={oversample}; expected >= 1")
     if first_start not in ("initial_law", "rest"):
         raise ValueError(f"first_start={first_start!r}; expected 'initial_law' or 'rest'")
+    family = bamdp.family
     if first_start == "rest" and family.rest_state is None:
         raise ValueError(f"first_start='rest': the family {family.name!r} has no rest_state")
     horizon = family.horizon
@@ -104,16 +101,11 @@ def collect_simulated_occupancy(
         if envs < 1:
             raise ValueError(f"envs_per_task={envs_per_task}; expected >= 1 or None")
         steps = oversample * num_transitions // envs + horizon
-    num_tasks, device = task_loc.shape[0], task_loc.device
+    num_tasks, device = bamdp.num_tasks, bamdp.task_loc.device
     generator = torch.Generator(device=device).manual_seed(seed)
     sim = SimulationBAMDPEnv(
-        family,
-        model,
-        task_loc,
-        task_log_var,
-        belief,
+        bamdp,
         batch_size=[num_tasks * envs],
-        state_bound=state_bound,
         sample_z=False,
         task_assignment=torch.arange(num_tasks, device=device).repeat(envs),
     )

@@ -11,9 +11,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from iwvi.models.bamdp import BAMDPModel
-from iwvi.models.belief import BeliefUpdater
-from iwvi.tasks.base import TaskFamily
+from iwvi.envs.bamdp import LearnedBAMDP, SimulatedReward
 
 __all__ = ["SimulationBAMDPEnv", "offline_state_bound"]
 
@@ -24,94 +22,61 @@ class SimulationBAMDPEnv(EnvBase):
     Reset draws, per sub-env, a task ``m`` uniformly among the offline tasks, its latent
     ``z ~ q_φ(·|D_m)`` (or ``z = μ_m`` with ``sample_z=False``), an initial state from the
     family's law, and the prior belief. A step clips the action to its bounds, samples
-    ``Δs ~ P̂_θ(·|s, a, z)``, pays the family's known reward on the pre-step state minus
-    ``penalty_coef × (penalty − penalty_shift)`` (when a penalty module is plugged in),
-    updates the belief with the simulated transition, and truncates at the horizon. A state
-    that leaves ``state_bound`` is clipped, ends the episode (``terminated``) and pays
-    ``divergence_reward`` (the authors' divergence rule): as its reward
-    (``divergence_mode="set"``) or added to
-    the step's penalised reward (``"add"``, the authors' code).
+    ``Δs ~ P̂_θ(·|s, a, z)``, pays the family's known reward of the transition minus
+    ``coef × (penalty − shift)`` (:class:`~iwvi.envs.SimulatedReward`, when a penalty module
+    is plugged in), updates the belief with the simulated transition, and truncates at the
+    horizon. A state that leaves the bound is clipped, ends the episode (``terminated``) and
+    pays the divergence reward (the authors' divergence rule): as its reward
+    (``divergence_mode="set"``) or added to the step's penalised reward (``"add"``).
 
     All per-env state — the task index, ``z``, the task's encoding ``(μ_m, log σ²_m)``, the
     belief (under ``"belief"``) and the step count — lives in the tensordict.
 
     Args:
-        family: the task family (reward, initial law, action bounds, horizon).
-        model: the fitted :class:`~iwvi.models.BAMDPModel` (only its decoder is used).
-        task_loc: encoding means ``μ_m`` ``[M, z_dim]`` of the offline tasks.
-        task_log_var: encoding log variances ``log σ²_m`` ``[M, z_dim]``.
-        belief: a belief updater (``init_state``/``update``/``state_spec``).
+        bamdp: the learned BAMDP (:class:`~iwvi.envs.LearnedBAMDP`: family, model, task
+            encodings, belief, state bound).
         batch_size: ``[B]``.
-        state_bound: ``[state_dim]`` bound on ``|s|`` (2× the largest ``|s|`` of the
-            offline data); ``None`` disables the divergence rule.
-        penalty: a TensorDictModule reading the step's tensordict (observation, action, z,
-            task encoding, belief) and writing ``penalty_key`` ``[B, 1]``; ``None`` for none.
-        penalty_coef: κ̃ (or λ) multiplying the penalty.
-        penalty_shift: subtracted from the penalty before scaling (the authors: h̃_min, giving
-            ``r − κ̃(û − h̃_min)``; 0: ``r − κ̃û``).
-        divergence_reward: reward of a diverging step (``"set"``) or added to it (``"add"``).
-        divergence_mode: ``"set"`` or ``"add"``.
+        reward: the penalty and divergence rule (:class:`~iwvi.envs.SimulatedReward`;
+            ``None``: no penalty, the default divergence rule).
         sample_z: draw ``z ~ q_m`` at reset (planning) or use ``z = μ_m`` (simulated data).
         task_assignment: ``[B]`` task index of every sub-env, fixed across resets (for
             per-task simulated data); ``None`` draws a task uniformly at each reset.
+        device: where the env lives (``None``: the encodings' device).
 
     Example:
+        >>> from iwvi.envs import LearnedBAMDP
         >>> from iwvi.models import BAMDPModel
         >>> from iwvi.models.belief import GridBelief
         >>> from iwvi.tasks import ViscousPendulum
         >>> model = BAMDPModel(2, 1)
         >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=16)
-        >>> env = SimulationBAMDPEnv(ViscousPendulum(), model, torch.zeros(5, 1), torch.zeros(5, 1),
-        ...                          belief, batch_size=[4])
+        >>> bamdp = LearnedBAMDP(ViscousPendulum(), model, torch.zeros(5, 1), torch.zeros(5, 1),
+        ...     belief)
+        >>> env = SimulationBAMDPEnv(bamdp, batch_size=[4])
         >>> env.rollout(3)["next", "belief", "loc"].shape
         torch.Size([4, 3, 1])
     """
 
     def __init__(
         self,
-        family: TaskFamily,
-        model: BAMDPModel,
-        task_loc: torch.Tensor,
-        task_log_var: torch.Tensor,
-        belief: BeliefUpdater,
+        bamdp: LearnedBAMDP,
         batch_size: Sequence[int] = (1,),
-        state_bound: torch.Tensor | None = None,
-        penalty: TensorDictModuleBase | None = None,
-        penalty_coef: float = 0.0,
-        divergence_reward: float = -200.0,
+        reward: SimulatedReward | None = None,
         sample_z: bool = True,
         task_assignment: torch.Tensor | None = None,
-        penalty_key: str = "penalty",
         device: torch.device | str | None = None,
-        penalty_shift: float = 0.0,
-        divergence_mode: str = "set",
     ) -> None:
         if len(batch_size) != 1:
             raise ValueError(f"batch_size={list(batch_size)}; expected one dimension [B]")
-        device = torch.device(device) if device is not None else task_loc.device
+        device = torch.device(device) if device is not None else bamdp.task_loc.device
         super().__init__(device=device, batch_size=torch.Size(batch_size))
-        if task_loc.dim() != 2 or task_loc.shape != task_log_var.shape:
-            raise ValueError(
-                f"task_loc {tuple(task_loc.shape)} and task_log_var {tuple(task_log_var.shape)} "
-                "must both be [M, z_dim]"
-            )
-        if task_loc.shape[-1] != model.z_dim:
-            raise ValueError(
-                f"task_loc has z_dim {task_loc.shape[-1]}; the model has {model.z_dim}"
-            )
-        self.family, self.model, self.belief = family, model, belief
-        self.task_loc = task_loc.to(device)
-        self.task_log_var = task_log_var.to(device)
-        self.state_bound = None if state_bound is None else state_bound.to(device)
-        self.penalty, self.penalty_coef, self.penalty_key = (
-            penalty,
-            float(penalty_coef),
-            penalty_key,
-        )
-        self.divergence_reward = float(divergence_reward)
-        if divergence_mode not in ("set", "add"):
-            raise ValueError(f"divergence_mode={divergence_mode!r}; expected 'set' or 'add'")
-        self.divergence_mode, self.penalty_shift = divergence_mode, float(penalty_shift)
+        self.bamdp = bamdp
+        self.family, self.model, self.belief = bamdp.family, bamdp.model, bamdp.belief
+        self.task_loc = bamdp.task_loc.to(device)
+        self.task_log_var = bamdp.task_log_var.to(device)
+        bound = bamdp.state_bound
+        self.state_bound = None if bound is None else bound.to(device)
+        self.reward = reward if reward is not None else SimulatedReward()
         self.sample_z = sample_z
         if task_assignment is not None:
             task_assignment = task_assignment.to(device, torch.int64)
@@ -129,6 +94,11 @@ class SimulationBAMDPEnv(EnvBase):
         self._diverged_steps = torch.zeros((), dtype=torch.int64, device=device)
         self._nonfinite_steps = torch.zeros((), dtype=torch.int64, device=device)
         self._make_specs()
+
+    @property
+    def penalty(self) -> TensorDictModuleBase | None:
+        """The penalty module of :attr:`reward` (``None``: none)."""
+        return self.reward.penalty
 
     def divergence_counts(self) -> dict[str, int]:
         """Sub-env steps so far that diverged (clipped, ended, punished), and those
@@ -208,11 +178,12 @@ class SimulationBAMDPEnv(EnvBase):
         noise = torch.randn(loc.shape, generator=self.rng, device=self.device)
         next_state = state + loc + noise * (0.5 * log_var).exp()
         reward = fam.transition_reward(state, action, next_state).unsqueeze(-1)
-        if self.penalty is not None and self.penalty_coef != 0.0:
-            penalty = self.penalty(tensordict.copy().set("action", action)).get(self.penalty_key)
-            if self.penalty_shift != 0.0:
-                penalty = penalty - self.penalty_shift
-            reward = reward - self.penalty_coef * penalty
+        paid = self.reward
+        if paid.penalised:
+            penalty = paid.penalty(tensordict.copy().set("action", action)).get(paid.key)
+            if paid.shift != 0.0:
+                penalty = penalty - paid.shift
+            reward = reward - paid.coef * penalty
         belief = self.belief.update(tensordict["belief"], state, action, next_state)
         step_count = tensordict["step_count"] + 1
         truncated = step_count >= fam.horizon
@@ -226,10 +197,10 @@ class SimulationBAMDPEnv(EnvBase):
                 torch.minimum(next_state, self.state_bound), -self.state_bound
             )
         self._diverged_steps += diverged.sum()
-        if self.divergence_mode == "add":
-            punished = reward + self.divergence_reward
+        if paid.divergence_mode == "add":
+            punished = reward + paid.divergence_reward
         else:
-            punished = torch.full_like(reward, self.divergence_reward)
+            punished = torch.full_like(reward, paid.divergence_reward)
         reward = torch.where(diverged, punished, reward)
         return TensorDict(
             observation=next_state,

@@ -15,11 +15,10 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
+from iwvi.envs.bamdp import LearnedBAMDP
 from iwvi.envs.belief_transform import BeliefTransform
 from iwvi.envs.simulation import SimulationBAMDPEnv
 from iwvi.evaluation.real import discounted_returns
-from iwvi.models.bamdp import BAMDPModel
-from iwvi.models.belief import BeliefUpdater
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
 
@@ -66,17 +65,12 @@ def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
     return states, env.family.transition_reward(states[:, :-1], action, states[:, 1:])
 
 
-def _mean_latent_env(family, model, task_loc, belief, samples, state_bound):
+def _mean_latent_env(bamdp: LearnedBAMDP, samples: int) -> SimulationBAMDPEnv:
     """The simulation MDP of each task with ``z = μ_m``, ``samples`` sub-envs per task."""
-    num_tasks, device = task_loc.shape[0], task_loc.device
+    num_tasks, device = bamdp.num_tasks, bamdp.task_loc.device
     return SimulationBAMDPEnv(
-        family,
-        model,
-        task_loc,
-        torch.zeros_like(task_loc),
-        belief,
+        bamdp,
         batch_size=[num_tasks * samples],
-        state_bound=state_bound,
         sample_z=False,
         task_assignment=torch.arange(num_tasks, device=device).repeat_interleave(samples),
         device=device,
@@ -115,27 +109,25 @@ def real_behaviour(
 
 @torch.no_grad()
 def predict_behaviour(
-    family: TaskFamily,
-    model: BAMDPModel,
-    task_loc: torch.Tensor,
+    bamdp: LearnedBAMDP,
     task_params: torch.Tensor,
-    belief: BeliefUpdater,
     policy: TensorDictModuleBase,
     initial_state: torch.Tensor,
     samples: int = 8,
     steps: int | None = None,
     gamma: float = 0.99,
     seed: int = 0,
-    state_bound: torch.Tensor | None = None,
 ) -> BehaviourPrediction:
     """Rolls ``policy`` out from ``initial_state`` in each task's real and simulated MDP.
 
     Args:
-        family: the task family (real dynamics, reward, horizon).
-        model: the fitted BAMDP model.
-        task_loc: encoder means ``μ_m`` of the tasks ``[M, z_dim]``.
+        bamdp: the learned BAMDP (:class:`~iwvi.envs.LearnedBAMDP`): the family (real
+            dynamics, reward, horizon), the fitted model, the tasks' encodings (``z = μ_m``),
+            the simulation's belief (the policy may ignore it) and the state bound, which
+            clips the predicted states (e.g. the offline data's
+            :func:`~iwvi.envs.simulation.offline_state_bound`) so a diverging model stays
+            finite.
         task_params: the same tasks' true parameters ``[M, param_dim]``.
-        belief: the simulation env's belief updater (the policy may ignore the belief).
         policy: reads the simulation env's keys (``observation`` at least), writes ``action``;
             it runs as called (use ``set_exploration_type`` for a stochastic actor).
         initial_state: ``[state_dim]``, the start of every rollout.
@@ -143,30 +135,29 @@ def predict_behaviour(
         steps: rollout length (default: the family's horizon).
         gamma: discount of the returns.
         seed: seeds both envs.
-        state_bound: clips the predicted states to ``[-bound, bound]`` (e.g. the offline
-            data's :func:`~iwvi.envs.simulation.offline_state_bound`), so a diverging
-            model stays finite. Both returns use the family's reward ``r(s_t, a_t)`` along
-            the trajectory (no divergence reward: this is a prediction, not planning).
+
+    Both returns use the family's reward along the trajectory (no divergence reward: this
+    is a prediction, not planning).
 
     Example:
         >>> from iwvi.evaluation.controllers import pendulum_swing_up_policy
+        >>> from iwvi.models import BAMDPModel
         >>> from iwvi.models.belief import GridBelief
         >>> from iwvi.tasks import ViscousPendulum
         >>> family, model = ViscousPendulum(), BAMDPModel(2, 1)
         >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
-        >>> out = predict_behaviour(family, model, torch.zeros(3, 1), torch.zeros(3, 1),
-        ...     belief, pendulum_swing_up_policy(), torch.tensor([3.14, 0.0]), samples=2,
-        ...     steps=5)
+        >>> bamdp = LearnedBAMDP(family, model, torch.zeros(3, 1), torch.zeros(3, 1), belief)
+        >>> out = predict_behaviour(bamdp, torch.zeros(3, 1), pendulum_swing_up_policy(),
+        ...     torch.tensor([3.14, 0.0]), samples=2, steps=5)
         >>> out.real.shape, out.simulated.shape, out.return_error().shape
         (torch.Size([3, 6, 2]), torch.Size([3, 2, 6, 2]), torch.Size([3]))
     """
-    num_tasks = task_loc.shape[0]
+    family, num_tasks, device = bamdp.family, bamdp.num_tasks, bamdp.task_loc.device
     if task_params.shape[0] != num_tasks:
         raise ValueError(f"task_params has {task_params.shape[0]} tasks; task_loc has {num_tasks}")
     if samples < 1:
         raise ValueError(f"samples={samples}; expected >= 1")
     steps = family.horizon if steps is None else steps
-    device = task_loc.device
     initial_state = torch.as_tensor(initial_state, dtype=torch.float32, device=device)
     if initial_state.shape != (family.state_dim,):
         raise ValueError(
@@ -175,7 +166,7 @@ def predict_behaviour(
 
     real, real_reward = real_behaviour(family, task_params, policy, initial_state, steps, seed)
 
-    sim_env = _mean_latent_env(family, model, task_loc, belief, samples, state_bound)
+    sim_env = _mean_latent_env(bamdp, samples)
     sim_env.set_seed(seed)
     sim, sim_reward = _rollout_from(sim_env, policy, initial_state, steps)
     return BehaviourPrediction(
@@ -188,15 +179,11 @@ def predict_behaviour(
 
 @torch.no_grad()
 def planned_return_error(
-    family: TaskFamily,
-    model: BAMDPModel,
-    task_loc: torch.Tensor,
+    bamdp: LearnedBAMDP,
     task_params: torch.Tensor,
-    belief: BeliefUpdater,
     policy: TensorDictModuleBase,
     gamma: float = 0.99,
     seed: int = 0,
-    state_bound: torch.Tensor | None = None,
 ) -> BehaviourPrediction:
     """How wrong the model is where a planned (belief-conditioned) policy goes: the policy's
     discounted return in each offline task's real BAMDP against the model's prediction of
@@ -209,24 +196,25 @@ def planned_return_error(
 
     Example:
         >>> from torchrl.envs.utils import RandomPolicy
+        >>> from iwvi.models import BAMDPModel
         >>> from iwvi.models.belief import GridBelief
         >>> from iwvi.tasks import ViscousPendulum
         >>> family, model = ViscousPendulum(), BAMDPModel(2, 1)
         >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
         >>> policy = RandomPolicy(TaskFamilyEnv(family, batch_size=[3]).action_spec)
-        >>> out = planned_return_error(family, model, torch.zeros(3, 1), torch.zeros(3, 1),
-        ...     belief, policy)
+        >>> bamdp = LearnedBAMDP(family, model, torch.zeros(3, 1), torch.zeros(3, 1), belief)
+        >>> out = planned_return_error(bamdp, torch.zeros(3, 1), policy)
         >>> out.simulated_return.shape, sorted(out.summary())[:3]
         (torch.Size([3, 1]), ['predicted_return', 'real_return', 'return_bias'])
     """
-    num_tasks, device = task_loc.shape[0], task_loc.device
+    family, num_tasks, device = bamdp.family, bamdp.num_tasks, bamdp.task_loc.device
     if task_params.shape[0] != num_tasks:
         raise ValueError(f"task_params has {task_params.shape[0]} tasks; task_loc has {num_tasks}")
     with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.DETERMINISTIC):
         torch.manual_seed(seed)  # env construction may reseed the global stream: forked
         real_env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=task_params)
-        real_env = TransformedEnv(real_env, BeliefTransform(belief))
-        sim_env = _mean_latent_env(family, model, task_loc, belief, 1, state_bound)
+        real_env = TransformedEnv(real_env, BeliefTransform(bamdp.belief))
+        sim_env = _mean_latent_env(bamdp, 1)
         real_env.set_seed(seed)
         sim_env.set_seed(seed)
         start = real_env.reset()["observation"]

@@ -59,8 +59,9 @@ def model_nll(
 
     ``weight`` ``[M, N]`` is the importance weight (``ŵ``, α = 1, in the joint iterations).
     ``weighting="per_task"`` (eq. 6) self-normalises it within each task, so every task counts
-    1/M and ℓ̃ is a weighted mean of per-transition losses, never below h̃_min (an estimated ŵ
-    need not average to 1 on the offline data); ``"joint"`` self-normalises it over all
+    1/M (a task whose weights are all 0 is left out) and ℓ̃ is a weighted mean of
+    per-transition losses, never below h̃_min (an estimated ŵ need not average to 1 on the
+    offline data); ``"joint"`` self-normalises it over all
     ``(m, n)`` at once (each task then counts by its Σₙŵ); ``"unnormalised"`` takes the plain
     mean of ``w · ℓ`` (the authors' code; it can fall below h̃_min). Unweighted, all three
     are the plain mean. The expectation over ``z`` uses ``num_samples`` draws from a seeded
@@ -100,8 +101,10 @@ def _weighted_mean(loss: torch.Tensor, weight: torch.Tensor | None, weighting: s
     """The mean of ``loss`` ``[M, N]`` under ``weight`` as :func:`model_nll` describes."""
     if weight is None:
         return loss.mean()
-    if weighting == "per_task":
-        return ((loss * weight).sum(-1) / weight.sum(-1)).mean()
+    if weighting == "per_task":  # a task with no weight at all has no weighted mean: left out
+        total = weight.sum(-1)
+        weighted = (loss * weight).sum(-1) / total.clamp_min(torch.finfo(total.dtype).tiny)
+        return weighted[total > 0].mean()
     if weighting == "joint":
         return (loss * weight).sum() / weight.sum()
     return (loss * weight).mean()

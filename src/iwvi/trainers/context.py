@@ -19,7 +19,7 @@ from torchrl.modules import ProbabilisticActor
 
 from iwvi.config import RunConfig
 from iwvi.data.validate import validate_dataset
-from iwvi.envs.simulation import SimulationBAMDPEnv, offline_state_bound
+from iwvi.envs import LearnedBAMDP, SimulatedReward, SimulationBAMDPEnv, offline_state_bound
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.belief import BeliefUpdater
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
@@ -183,6 +183,35 @@ class RunContext:
             prior.mixture,
         )
 
+    def learned_bamdp(self, state: RunState) -> LearnedBAMDP:
+        """The learned BAMDP of the run so far: the family, the model, the tasks' encodings,
+        the belief of ``config.belief`` and the offline state bound."""
+        return LearnedBAMDP(
+            self.family,
+            state.model,
+            state.task_loc,
+            state.task_log_var,
+            self.belief(state),
+            state.state_bound,
+        )
+
+    def simulated_reward(self, state: RunState, penalised: bool = True) -> SimulatedReward:
+        """The planner's reward: κ̃·û (û reads the task's encoding or, with
+        ``penalty.conditioning="belief"``, the online belief; shifted by h̃_min with
+        ``penalty.shift_by_h_min``) and the divergence rule of ``config.penalty``."""
+        config = self.config.penalty
+        penalty = state.penalty if penalised else None
+        if penalty is not None and config.conditioning == "belief":
+            keys = ["observation", "action", "z", ("belief", "loc"), ("belief", "log_var")]
+            penalty = TensorDictModule(state.penalty.net, in_keys=keys, out_keys=penalty.out_keys)
+        return SimulatedReward(
+            penalty,
+            coef=state.kappa if penalised else 0.0,
+            shift=state.h_min if config.shift_by_h_min else 0.0,
+            divergence_reward=config.divergence_reward,
+            divergence_mode=config.divergence_mode,
+        )
+
     def simulation_env(
         self,
         state: RunState,
@@ -190,25 +219,11 @@ class RunContext:
         penalised: bool = True,
         task_assignment: torch.Tensor | None = None,
     ) -> SimulationBAMDPEnv:
-        """The simulation BAMDP of the current model, belief and (optionally) penalty; û reads
-        the task's encoding or, with ``penalty.conditioning="belief"``, the online belief."""
-        penalty = state.penalty if penalised else None
-        if penalty is not None and self.config.penalty.conditioning == "belief":
-            keys = ["observation", "action", "z", ("belief", "loc"), ("belief", "log_var")]
-            penalty = TensorDictModule(state.penalty.net, in_keys=keys, out_keys=penalty.out_keys)
+        """The simulation BAMDP of :meth:`learned_bamdp` paying :meth:`simulated_reward`."""
         return SimulationBAMDPEnv(
-            self.family,
-            state.model,
-            state.task_loc,
-            state.task_log_var,
-            self.belief(state),
+            self.learned_bamdp(state),
             batch_size=[num_envs],
-            state_bound=state.state_bound,
-            penalty=penalty,
-            penalty_coef=state.kappa if penalised else 0.0,
-            divergence_reward=self.config.penalty.divergence_reward,
-            divergence_mode=self.config.penalty.divergence_mode,
-            penalty_shift=state.h_min if self.config.penalty.shift_by_h_min else 0.0,
+            reward=self.simulated_reward(state, penalised),
             task_assignment=task_assignment,
             device=self.device,
         )

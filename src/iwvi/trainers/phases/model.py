@@ -94,16 +94,11 @@ class FitRatio(Phase):
         config = context.config
         update_kappa(state, context, f"{self.round_name}/kappa")
         simulated = collect_simulated_occupancy(
-            context.family,
-            state.model,
-            state.task_loc,
-            state.task_log_var,
-            context.belief(state),
+            context.learned_bamdp(state),
             context.policy(state),
             num_transitions=config.data.num_transitions,
             gamma=config.gamma,
             oversample=config.ratio.oversample,
-            state_bound=state.state_bound,
             seed=int(torch.randint(2**31 - 1, ())),
             scheme=config.ratio.occupancy_scheme,
             envs_per_task=config.ratio.occupancy_envs,

@@ -11,6 +11,7 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 
 from iwvi.config import RunConfig, SACConfig, eval_kwargs
+from iwvi.envs import LearnedBAMDP
 from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
 from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
@@ -198,15 +199,18 @@ class Evaluate(Phase):
         if "task_params" not in state.data.keys():
             return state  # a dataset without the true parameters: no model-error analysis
         error = planned_return_error(
-            context.family,
-            state.model,
-            state.task_loc,
+            LearnedBAMDP(
+                context.family,
+                state.model,
+                state.task_loc,
+                state.task_log_var,
+                belief,
+                state.state_bound,
+            ),
             state.data["task_params"][:, 0],
-            belief,
             policy,
             gamma=context.config.gamma,
             seed=context.config.seed,
-            state_bound=state.state_bound,
         ).summary()
         record["return_error"] = error
         for key in ("return_mae", "return_bias"):

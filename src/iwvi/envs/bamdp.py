@@ -1,0 +1,93 @@
+"""The learned BAMDP's pieces, in one object: what every simulation of it shares (the task
+family, the fitted model, the tasks' encodings, the online belief, the state bound), and
+what the planner's reward adds to it (the penalty and the divergence rule)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+
+from iwvi.models.bamdp import BAMDPModel
+from iwvi.models.belief import BeliefUpdater
+from iwvi.tasks.base import TaskFamily
+
+__all__ = ["DIVERGENCE_MODES", "LearnedBAMDP", "SimulatedReward"]
+
+DIVERGENCE_MODES = ("set", "add")
+"""What a diverging step pays: the divergence reward itself, or its reward plus it."""
+
+
+@dataclass(frozen=True)
+class LearnedBAMDP:
+    """The learned BAMDP: the family (spaces, known reward, initial law, horizon), the fitted
+    model (its decoder is the dynamics), the encodings ``(μ_m, log σ²_m)`` ``[M, z_dim]`` of
+    the offline tasks, the online belief and the per-dimension bound of simulated states
+    (2× the largest offline ``|s|``; ``None`` turns the divergence rule off).
+
+    Example:
+        >>> from iwvi.models import BAMDPModel
+        >>> from iwvi.models.belief import GridBelief
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> model = BAMDPModel(2, 1)
+        >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1), grid_size=8)
+        >>> LearnedBAMDP(ViscousPendulum(), model, torch.zeros(5, 1), torch.zeros(5, 1),
+        ...     belief).num_tasks
+        5
+    """
+
+    family: TaskFamily
+    model: BAMDPModel
+    task_loc: torch.Tensor
+    task_log_var: torch.Tensor
+    belief: BeliefUpdater
+    state_bound: torch.Tensor | None = None
+
+    def __post_init__(self) -> None:
+        loc, log_var = self.task_loc, self.task_log_var
+        if loc.dim() != 2 or loc.shape != log_var.shape:
+            raise ValueError(
+                f"task_loc {tuple(loc.shape)} and task_log_var {tuple(log_var.shape)} "
+                "must both be [M, z_dim]"
+            )
+        if loc.shape[-1] != self.model.z_dim:
+            raise ValueError(
+                f"task_loc has z_dim {loc.shape[-1]}; the model has {self.model.z_dim}"
+            )
+
+    @property
+    def num_tasks(self) -> int:
+        """How many offline tasks the encodings are of."""
+        return self.task_loc.shape[0]
+
+
+@dataclass(frozen=True)
+class SimulatedReward:
+    """What the planner's simulation pays besides the family's known reward: the penalty
+    ``coef × (penalty − shift)`` of a module writing ``key`` ``[B, 1]`` (``None``: none),
+    and the divergence rule's reward (``mode="set"``: a diverging step pays
+    ``divergence_reward``; ``"add"``: its reward plus it, the authors' code).
+
+    Example:
+        >>> SimulatedReward(coef=1e-3).penalised
+        False
+    """
+
+    penalty: TensorDictModuleBase | None = None
+    coef: float = 0.0
+    shift: float = 0.0
+    key: str = "penalty"
+    divergence_reward: float = -200.0
+    divergence_mode: str = "set"
+
+    def __post_init__(self) -> None:
+        if self.divergence_mode not in DIVERGENCE_MODES:
+            raise ValueError(
+                f"divergence_mode={self.divergence_mode!r}; expected one of {DIVERGENCE_MODES}"
+            )
+
+    @property
+    def penalised(self) -> bool:
+        """Whether a penalty is paid at all."""
+        return self.penalty is not None and self.coef != 0.0
