@@ -377,12 +377,12 @@ def test_the_seed_row_names_the_cpu_and_thread_time_and_marks_a_resumed_run(repo
     epyc, xeon = ({"cpu": name, "native_bf16": bf16} for name, bf16 in (("EPYC", 0), ("Xeon", 1)))
     run = _run(-20.0, -19.0, 1.0) | {"total_seconds": 6000.0, "total_cpu_seconds": 4800.0}
     run["phases"] = {"it1/vae": {"machine": epyc}, "it1/planning": {"machine": xeon}}
-    row = report._seed_row("cartpole", 3, run)
+    row = report.seed_row("cartpole", 3, run)
     assert row.endswith("| 100.0 / 80.0 | EPYC (no native bf16); Xeon (native bf16) | — |")
     run["phases"]["it1/planning"]["resumed_at"] = [40000]
-    assert "| 100.0 / 80.0 (resumed) |" in report._seed_row("cartpole", 3, run)
+    assert "| 100.0 / 80.0 (resumed) |" in report.seed_row("cartpole", 3, run)
     older = _run(-20.0, -19.0, 1.0)  # before phases recorded their machine and thread time
-    assert report._seed_row("cartpole", 3, older).endswith("| 10.0 / — | — | — |")
+    assert report.seed_row("cartpole", 3, older).endswith("| 10.0 / — | — | — |")
 
 
 def test_a_run_that_returned_the_two_stage_policy_is_a_tie_whatever_its_stderr(report, tmp_path):
@@ -423,7 +423,9 @@ def test_the_two_stage_model_error_figure_has_a_panel_per_study_with_the_record(
         path = results / study / "pendulum" / f"joint_seed{seed}.json"
         path.write_text(json.dumps(result))
     panels = [
-        report.return_error_panel(s, "pendulum", report._recorded(results / s, "pendulum", "joint"))
+        report.return_error_panel(
+            s, "pendulum", report.recorded_runs(results / s, "pendulum", "joint")
+        )
         for s in ("default", "paper", "shift_x")
     ]
     assert panels[1] is None
@@ -496,3 +498,21 @@ def test_runs_of_more_than_two_iterations_get_a_row_per_iteration(report, tmp_pa
         "11.0 |",
     ]
     assert "after iteration 3 of 5" in cells[3][3]
+
+
+def test_the_tables_are_computed_from_the_per_task_returns(report, tmp_path):
+    run = _run(-50.0, -40.0, 10.0)  # stored summaries that the per-task arrays contradict
+    run["iterations"]["1"]["eval"] = {"per_task": [-10.0, -12.0], "mean": -50.0}
+    run["iterations"]["2"]["eval"] = {"per_task": [-9.0, -9.0], "mean": -40.0}
+    path = tmp_path / "pendulum" / "joint_seed0.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(run))
+    row = report.seed_row("pendulum", 0, run)
+    # two-stage −11, joint −9, paired +2 ± 1 (task by task: +1, +3)
+    assert row.startswith("| pendulum | 0 | −11.00 | −9.00 | +2.00 ± 1.00 | tie |")
+    summary = next(
+        line
+        for line in report.joint_table(tmp_path, "", "### t", tasks=("pendulum",))
+        if line.startswith("| pendulum | 1 |")
+    )
+    assert "| −11.00 | **−9.00** | +2.00 |" in summary

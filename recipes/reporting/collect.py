@@ -1,0 +1,53 @@
+"""Copies every finished run of a runs folder into ``results/``, by study (slim: no
+per-epoch learning curves)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from reporting.layout import DEFAULT, PE, TASKS, seed_dirs, shift_regimes
+
+__all__ = ["collect"]
+
+
+def _copy_runs(src: Path, dest: Path, file: str, kind: str, done: Callable[[dict], bool]) -> None:
+    """``src/seed<k>/<file>`` to ``dest/<kind>_seed<k>.json`` where ``done(result)``."""
+    for seed, path in seed_dirs(src):
+        result = json.loads((path / file).read_text()) if (path / file).exists() else {}
+        if result and done(result):
+            dest.mkdir(parents=True, exist_ok=True)
+            slim = {k: v for k, v in result.items() if k != "curves"}
+            (dest / f"{kind}_seed{seed}.json").write_text(json.dumps(slim, indent=1) + "\n")
+
+
+def collect(runs: Path, out_results: Path) -> None:
+    """Copies every finished run under ``runs`` into ``out_results`` (see the module doc)."""
+    # kind: (its file, its studies, tasks, whether a result is finished, where the runs of
+    # run dirs that name no study go: preset=default runs to results/default, the oracle to
+    # results/<task>, which every study without its own oracle reads)
+    kinds = {
+        "joint": ("results.json", shift_regimes(runs / "joint"), TASKS, _joint_done, DEFAULT),
+        "bounds": ("bounds.json", [], TASKS, lambda r: True, ""),
+        PE: (
+            "results.json",
+            shift_regimes(runs / PE, (DEFAULT,)),
+            ("pendulum",),
+            _predicted,
+            DEFAULT,
+        ),
+    }
+    for kind, (file, regimes, tasks, done, unnamed) in kinds.items():
+        for study in ("", "paper", *regimes):
+            for task in tasks:
+                src, dest = runs / kind / study / task, out_results / (study or unnamed) / task
+                _copy_runs(src, dest, file, kind, done)
+
+
+def _joint_done(result: dict) -> bool:
+    return "joint_return" in result
+
+
+def _predicted(result: dict) -> bool:
+    return "iw_vi" in result.get("prediction", {})

@@ -1,0 +1,83 @@
+"""Where the report finds its inputs: the studies, tasks and seeds of ``results/`` and the
+oracle bounds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from reporting.numbers import mean_se
+
+__all__ = [
+    "DEFAULT",
+    "PAPER",
+    "PE",
+    "REPO",
+    "SHIFT",
+    "SUPERSEDED",
+    "SUPERSEDED_NOTE",
+    "TASKS",
+    "oracle",
+    "recorded_runs",
+    "seed_dirs",
+    "shift_regimes",
+]
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+TASKS = ("pendulum", "cartpole")
+
+SHIFT = "shift_"
+"""Covariate-shift regimes: the study directories whose name starts with this."""
+
+DEFAULT = "default"
+"""The study of ``preset=default`` runs (their run directories name no study)."""
+
+SUPERSEDED = "superseded"
+"""The study of the runs made before the monotone MM loop (``results/superseded/<task>/``)."""
+
+SUPERSEDED_NOTE = (
+    "Superseded: made at the defaults of b9dc89a (joint runs) and 0d80c14 (policy evaluation),"
+    " before the monotone MM loop, SAC angle features and episode occupancy data"
+)
+
+PAPER = {"pendulum": (-53.99, -11.26), "cartpole": (-58.49, -17.77)}
+"""Table 1 of the paper: (two-stage, joint), mean over 5 seeds."""
+
+PE = "policy_evaluation"
+
+
+def seed_dirs(root: Path) -> list[tuple[int, Path]]:
+    return sorted((int(p.name[4:]), p) for p in root.glob("seed*") if p.name[4:].isdigit())
+
+
+def shift_regimes(root: Path, also: tuple[str, ...] = ()) -> list[str]:
+    """The sub-directories of ``root`` named ``shift_*`` (or in ``also``), sorted."""
+    names = (p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else ()
+    return sorted(n for n in names if n.startswith(SHIFT) or n in also)
+
+
+def recorded_runs(results: Path, task: str, kind: str) -> list[tuple[int, dict]]:
+    """``(seed, result)`` of every ``results/<task>/<kind>_seed<k>.json``, by seed."""
+    prefix = f"{kind}_seed"
+    paths = {p.stem[len(prefix) :]: p for p in (results / task).glob(f"{prefix}*.json")}
+    seeds = sorted((int(seed), p) for seed, p in paths.items() if seed.isdigit())
+    return [(seed, json.loads(p.read_text())) for seed, p in seeds]
+
+
+def oracle(results: Path, study: str, task: str) -> tuple[float, float, int] | None:
+    """Mean, s.e. and number of seeds of the oracle's return on ``task``: the study's own
+    ``bounds_seed<k>.json`` files, else those of ``results/<task>/``; ``None`` without any.
+
+    Example:
+        >>> oracle(Path("/nonexistent"), "paper", "pendulum") is None
+        True
+    """
+    for root in dict.fromkeys((results / study, results)):
+        values = [
+            b["oracle"]["mean"] for _, b in recorded_runs(root, task, "bounds") if "oracle" in b
+        ]
+        if values:
+            return (*mean_se(values), len(values))
+    return None
