@@ -33,23 +33,28 @@ SUITES = {
     "fit": ("benchmarks.bench_fit", [], ["--epochs", "2"]),
     "eval": ("benchmarks.bench_eval", [], ["--loop-tasks", "2"]),
     "real_env": ("benchmarks.bench_real_env", [], []),
+    "planning": ("benchmarks.bench_planning", ["--transitions", "2000"], ["--transitions", "200"]),
     "mujoco": ("benchmarks.bench_mujoco", [], ["--batch", "16"]),
     "belief": ("benchmarks.bench_belief", [], None),
     "joint": ("benchmarks.bench_joint", [], []),
 }
 """name: (module, arguments, arguments with --quick; None: skipped with --quick)"""
+DEVICE_SUITES = ("planning",)
+"""The suites that take ``--device``."""
 COLUMNS = ["suite", "figure", "ours", "baseline", "ratio", "baseline_is", "peak_rss_mb"]
 
 
-def run_suite(name: str, quick: bool) -> list[dict]:
-    """Runs one suite in a fresh process and returns its table rows."""
+def run_suite(name: str, quick: bool, extra: list[str] | None = None) -> list[dict]:
+    """Runs one suite in a fresh process (its arguments, then ``extra``) and returns its
+    table rows."""
     module, args, quick_args = SUITES[name]
+    args = [*(quick_args if quick else args), *(extra or [])]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "rows.json"
         code = (
             "import json, sys, importlib; from benchmarks.common import setup, table_rows; "
             f"setup(); m = importlib.import_module({module!r}); "
-            f"rows = table_rows(m, m.main({quick_args if quick else args!r})); "
+            f"rows = table_rows(m, m.main({args!r})); "
             f"open({str(out)!r}, 'w').write(json.dumps(rows))"
         )
         env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
@@ -63,6 +68,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("suites", nargs="*", help=f"some of {sorted(SUITES)}")
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("results.json"))
+    parser.add_argument(
+        "--device", help="the device of the suites that take one (planning), e.g. cuda"
+    )
     args = parser.parse_args(argv)
     unknown = sorted(set(args.suites) - set(SUITES))
     if unknown:
@@ -73,7 +81,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             print(f"\n== {name}: skipped with --quick ==", flush=True)
             continue
         print(f"\n== {name} ==", flush=True)
-        rows += run_suite(name, args.quick)
+        takes_device = name in DEVICE_SUITES and args.device is not None
+        rows += run_suite(name, args.quick, ["--device", args.device] if takes_device else None)
     print("\n== all benchmarks (one torch thread per process) ==")
     print_table(rows, COLUMNS)
     write_json(rows, args.out)

@@ -60,3 +60,26 @@ def test_trainer_end_to_end_on_cuda(tmp_path):
     trainer = Trainer(programs.joint(config), state, RunContext(config, family), tmp_path)
     results = trainer.train()
     assert math.isfinite(results["joint_return"])
+
+
+@cuda
+def test_the_fused_update_is_captured_once_and_replayed_on_cuda():
+    env = TaskFamilyEnv(ViscousPendulum(), batch_size=[4], device="cuda")
+    stats = {}
+    for graph in (False, True):
+        config = SACConfig(
+            hidden=(16, 16),
+            batch_size=8,
+            warmup_transitions=16,
+            total_transitions=64,
+            bf16=False,
+            cuda_graph=graph,
+        )
+        planner = SACPlanner(env, config, seed=0)
+        stats[graph] = planner.train(progress=False)
+        assert planner.learner.captured is graph  # 3 eager warm-up updates, then the graph
+        assert planner.updates == 48 and math.isfinite(stats[graph]["loss_qvalue"])
+    # the same losses to rounding: the graph replays the eager update's kernels
+    assert abs(stats[True]["loss_qvalue"] - stats[False]["loss_qvalue"]) < 0.1 * (
+        1 + abs(stats[False]["loss_qvalue"])
+    )

@@ -82,6 +82,10 @@ class SACConfig:
     init: str = "default"
     """Initialisation of actor and critics: ``"default"`` (PyTorch's) or ``"xavier"``
     (Xavier-uniform weights, zero biases, the authors' SAC)."""
+    cuda_graph: bool = True
+    """On a CUDA device, the fused update (joint order) is captured once as a CUDA graph and
+    replayed for every later update: no kernel launches from Python, no host sync. Off, or
+    on another device, every update runs eagerly."""
     update_order: str = "joint"
     """``"joint"``: actor and critic gradients of one batch from the same networks, one
     Adam step (``SACLoss``'s); ``"critic_first"``: the critics step first and the actor's

@@ -342,10 +342,15 @@ def make_sac_loss(
 
 
 def make_sac_optimizer(
-    loss: SACLoss, actor_lr: float, critic_lr: float, fused: bool = False
+    loss: SACLoss,
+    actor_lr: float,
+    critic_lr: float,
+    fused: bool = False,
+    capturable: bool = False,
 ) -> torch.optim.Adam:
     """One Adam over the actor's parameters (group 0, ``actor_lr``) and the Q-networks'
-    (group 1, ``critic_lr``).
+    (group 1, ``critic_lr``); ``capturable`` keeps its step counts on the device, so that a
+    CUDA graph can capture its step.
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
@@ -359,4 +364,4 @@ def make_sac_optimizer(
         {"params": list(loss.actor_network_params.values(True, True)), "lr": actor_lr},
         {"params": list(loss.qvalue_network_params.values(True, True)), "lr": critic_lr},
     ]
-    return torch.optim.Adam(groups, fused=fused)
+    return torch.optim.Adam(groups, fused=fused, capturable=capturable)

@@ -7,16 +7,13 @@ every ``env.step`` of a batch-``B`` env, so updates/transitions = ``utd_ratio``.
 Targets bootstrap through truncation (the horizon) but not through termination (e.g. the
 simulation's divergence), because both update paths read ``("next", "terminated")``.
 
-Two update paths share the networks, the optimiser and ``SoftUpdate``: ``"sacloss"``
-(TorchRL's ``SACLoss`` + autograd, the reference) and ``"fused"`` (the default:
-:class:`~iwvi.planning.fused.FusedSACGradients` + fused Adam, same losses and gradients).
-
+The gradient steps are :class:`~iwvi.planning.update.SACUpdate`'s: ``"sacloss"`` (TorchRL's
+``SACLoss`` + autograd, the reference) or ``"fused"`` (the default, same losses and gradients).
 With an :class:`~iwvi.planning.ObjectiveEstimator`, a phase (one :meth:`SACPlanner.train`
 call) checks the objective J of its policy every ``config.check_every`` transitions and at
 its end (a warm-started phase checks its starting policy first) and returns the best checked
-iterate: its networks and Adam state are loaded back (docs/concepts.md, "The MM loop"). The
-checks use their own
-random streams, so the training trajectory is the same with or without them.
+iterate, its networks and Adam state loaded back (docs/concepts.md, "The MM loop"); the
+checks use their own random streams, so the training is the same with or without them.
 """
 
 from __future__ import annotations
@@ -123,13 +120,16 @@ class SACPlanner:
         torch.manual_seed(seed)
         env.set_seed(seed)
 
-        self._update = SACUpdate.build(env, config, self.obs_keys, angle_dims, self.gamma)
-        learner = self._update
+        self.learner = learner = SACUpdate.build(env, config, self.obs_keys, angle_dims, gamma)
+        """The gradient steps (:class:`~iwvi.planning.update.SACUpdate`): networks, loss,
+        Adam, target update and the fused or graphed path; ``learner.bf16`` says whether the
+        update runs its hidden layers in bfloat16 (``config.bf16`` resolved)."""
         self.loss_module, self.optimizer = learner.loss_module, learner.optimizer
-        self.target_updater, self.features = learner.target_updater, learner.features
-        """The observation features of actor and critics (``None``: the raw observation)."""
-        self.bf16 = learner.bf16
-        """whether the update runs its hidden layers in bfloat16 (``config.bf16`` resolved)"""
+        self.target_updater, self.features, self.bf16 = (
+            learner.target_updater,
+            learner.features,
+            learner.bf16,
+        )
         self.replay_buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_capacity, device=self.device)
         )
@@ -388,7 +388,7 @@ class SACPlanner:
 
         Returns the mean ``loss_actor`` and ``loss_qvalue`` (device tensors, not synced).
         """
-        losses = self._update(self.replay_buffer, num_updates, self.update_threads)
+        losses = self.learner(self.replay_buffer, num_updates, self.update_threads)
         self.updates += num_updates
         return losses
 

@@ -43,6 +43,8 @@ class SACUpdate:
         bf16: whether ``fused`` runs its hidden layers in bfloat16.
         critic_first: step the critics before the actor's loss is computed (the authors'
             order) instead of one step on both losses of the same networks.
+        graphed: capture the fused update as a CUDA graph (CUDA only; its Adam must be
+            ``capturable``) after three eager warm-up updates, then replay it.
 
     Example:
         >>> from iwvi.planning import SACConfig
@@ -65,11 +67,16 @@ class SACUpdate:
         batch_size: int,
         bf16: bool = False,
         critic_first: bool = False,
+        graphed: bool = False,
     ) -> None:
         self.loss_module, self.optimizer = loss_module, optimizer
         self.target_updater, self.fused, self.features = target_updater, fused, features
         self.obs_keys, self.action_key = list(obs_keys), action_key
         self.batch_size, self.bf16, self.critic_first = batch_size, bf16, critic_first
+        self.graphed = graphed
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._static: tuple[SACBatch, dict[str, torch.Tensor]] | None = None
+        self._eager_left = 3  # CUDA graphs: warm-up updates before the capture
         self.actor_parameters = list(loss_module.actor_network_params.values(True, True))
         self.critic_parameters = list(loss_module.qvalue_network_params.values(True, True))
 
@@ -101,13 +108,15 @@ class SACUpdate:
         loss = make_sac_loss(nets, env.action_spec_unbatched, config.alpha, gamma, device)
         updater = SoftUpdate(loss, tau=config.tau)
         fused = config.update == "fused"
-        optimizer = make_sac_optimizer(loss, config.actor_lr, config.critic_lr, fused=fused)
+        critic_first = config.update_order == "critic_first"
+        graphed = config.cuda_graph and device.type == "cuda" and fused and not critic_first
+        lrs = config.actor_lr, config.critic_lr
+        optimizer = make_sac_optimizer(loss, *lrs, fused=fused, capturable=graphed)
         bf16 = fused and (native_bf16(device) if config.bf16 is None else config.bf16)
         low, high = action_bounds(env.action_spec)
         grads = None
         if fused:
             grads = FusedSACGradients.from_sac_loss(loss, low, high, gamma, bf16, config.actor_std)
-        critic_first = config.update_order == "critic_first"
         return cls(
             loss,
             optimizer,
@@ -119,6 +128,7 @@ class SACUpdate:
             config.batch_size,
             bf16,
             critic_first,
+            graphed,
         )
 
     def __call__(
@@ -138,15 +148,54 @@ class SACUpdate:
         between = self.step_critics if self.critic_first else None
         with torch_threads(threads):
             for i in range(num_updates):
-                if self.fused is not None:
+                if self.graphed:
+                    losses = self.graphed_step(SACBatch(*(x[i] for x in batches)))
+                elif self.fused is not None:
                     losses = self.fused(SACBatch(*(x[i] for x in batches)), between=between)
                 else:
                     losses = self.sacloss_backward(batch[i])
-                self.optimizer.step()  # after step_critics: the actor's step alone
-                self.target_updater.step()
+                if not self.graphed:
+                    self.optimizer.step()  # after step_critics: the actor's step alone
+                    self.target_updater.step()
                 for key, value in losses.items():
                     total[key] = total[key] + value if key in total else value
         return {key: value / num_updates for key, value in total.items()}
+
+    @property
+    def captured(self) -> bool:
+        """Whether the update has been captured as a CUDA graph (and is now replayed)."""
+        return self._graph is not None
+
+    def _fused_step(self, batch: SACBatch) -> dict[str, torch.Tensor]:
+        losses = self.fused(batch)
+        self.optimizer.step()
+        self.target_updater.step()
+        return losses
+
+    def graphed_step(self, batch: SACBatch) -> dict[str, torch.Tensor]:
+        """One fused update through a CUDA graph: the first calls run eagerly on a side
+        stream (the warm-up a capture needs), the next captures the update on static copies
+        of the batch (its noise drawn inside the graph), and every call from then on copies
+        its batch in and replays the graph."""
+        if self._graph is None and self._eager_left > 0:
+            self._eager_left -= 1
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                losses = self._fused_step(batch)
+            torch.cuda.current_stream().wait_stream(side)
+            return losses
+        if self._graph is None:
+            static = SACBatch(*(x.clone() for x in batch))
+            self._graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(self._graph):
+                out = self._fused_step(static)
+            self._static = (static, out)
+        static, out = self._static
+        for target, value in zip(static, batch, strict=True):
+            target.copy_(value)
+        self._graph.replay()
+        return {key: value.clone() for key, value in out.items()}
 
     def step_critics(self) -> None:
         """One optimiser step of the critics alone (the actor's gradients of an earlier
