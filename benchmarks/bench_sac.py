@@ -75,7 +75,7 @@ def loop_rates(num_envs: int, transitions: int = 1_024) -> dict[str, float]:
     return out
 
 
-def roofline(rounds: int = 5, block: int = 10) -> dict[str, float]:
+def roofline(rounds: int = 5, block: int = 10, bf16: bool = False) -> dict[str, float]:
     """The fused fp32 update against this core's dense fp32 matmul rate, in one process.
 
     Returns ``gflop_per_update`` (counted), ``update_gflops`` (best block),
@@ -85,11 +85,12 @@ def roofline(rounds: int = 5, block: int = 10) -> dict[str, float]:
     """
     from torch.utils.flop_counter import FlopCounterMode
 
-    planner = _filled_planner(bf16=False)
+    planner = _filled_planner(bf16=bf16)
     with FlopCounterMode(display=False) as counter:
         planner.update(1)
     flops = counter.get_total_flops()
-    a, b = torch.randn(512, 256), torch.randn(256, 256)
+    dtype = torch.bfloat16 if bf16 else torch.float32
+    a, b = torch.randn(512, 256, dtype=dtype), torch.randn(256, 256, dtype=dtype)
     matmul_flops = 2 * a.shape[0] * a.shape[1] * b.shape[1]
     update_rate = matmul_rate = 0.0
     for _ in range(rounds):
@@ -133,6 +134,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     for num_envs in (1, 8):
         results[f"loop_transitions_per_s_B{num_envs}"] = loop_rates(num_envs, transitions)
     results["roofline"] = roofline(rounds=2 if args.quick else 5)
+    results["roofline_bf16"] = roofline(rounds=2 if args.quick else 5, bf16=True)
     ref = results["updates_per_s"]["sacloss (eager, reference)"]
     print("\nSAC update, 256x256, batch 256, obs 4, action 1, torch threads = 1")
     print(f"{'variant':30s} {'updates/s':>10s} {'ratio':>7s}")
@@ -144,13 +146,14 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         print(f"{'variant':30s} {'transitions/s':>14s}")
         for name, rate in results[key].items():
             print(f"{name:30s} {rate:14.1f}")
-    line = results["roofline"]
-    print(
-        f"\nroofline, fused fp32: {line['gflop_per_update']:.3f} GFLOP per update at "
-        f"{line['update_gflops']:.1f} GFLOP/s; dense fp32 matmul [512,256]x[256,256] on this "
-        f"core: {line['matmul_gflops']:.1f} GFLOP/s; fraction {line['fraction']:.2f}; floor "
-        f"{line['floor_updates_per_s']:.0f} updates/s"
-    )
+    for key, name in (("roofline", "fp32"), ("roofline_bf16", "bf16")):
+        line = results[key]
+        print(
+            f"\nroofline, fused {name}: {line['gflop_per_update']:.3f} GFLOP per update at "
+            f"{line['update_gflops']:.1f} GFLOP/s; dense {name} matmul [512,256]x[256,256] on "
+            f"this core: {line['matmul_gflops']:.1f} GFLOP/s; fraction {line['fraction']:.2f}; "
+            f"floor {line['floor_updates_per_s']:.0f} updates/s"
+        )
     if args.profile:
         for bf16 in (False, True):
             print(f"\nprofile of the fused update, bf16={bf16}")
@@ -180,17 +183,18 @@ def table_rows(results: dict[str, dict[str, float]]) -> list[dict]:
                         "peak_rss_mb": peak_rss_mb(),
                     }
                 )
-    line = results["roofline"]
-    rows.append(
-        {
-            "figure": "SAC fused fp32 update (GFLOP/s)",
-            "ours": line["update_gflops"],
-            "baseline": line["matmul_gflops"],
-            "baseline_is": "dense fp32 matmul [512,256]x[256,256], same core",
-            "ratio": line["fraction"],
-            "peak_rss_mb": peak_rss_mb(),
-        }
-    )
+    for key, name in (("roofline", "fp32"), ("roofline_bf16", "bf16")):
+        line = results[key]
+        rows.append(
+            {
+                "figure": f"SAC fused {name} update (GFLOP/s)",
+                "ours": line["update_gflops"],
+                "baseline": line["matmul_gflops"],
+                "baseline_is": f"dense {name} matmul [512,256]x[256,256], same core",
+                "ratio": line["fraction"],
+                "peak_rss_mb": peak_rss_mb(),
+            }
+        )
     return rows
 
 
