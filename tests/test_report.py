@@ -263,8 +263,8 @@ def test_the_policy_table_pairs_the_two_errors_per_task(report, tmp_path):
 def test_studies_without_results_say_not_run_yet(report, tmp_path):
     lines = report.joint_studies(tmp_path) + report.policy_evaluation(tmp_path)
     not_run = [line for line in lines if line.startswith("Not run yet")]
-    # Table 1 at both presets, the covariate shift, the policy evaluation at both presets
-    assert len(not_run) == 5
+    # Table 1 at both presets, HalfCheetah, the covariate shift, policy evaluation at both presets
+    assert len(not_run) == 6
     assert "Not run yet (no `results/paper/<task>/joint_seed<k>.json`)." in not_run
 
 

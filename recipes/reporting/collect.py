@@ -7,7 +7,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
-from reporting.layout import DEFAULT, PE, TASKS, seed_dirs, shift_regimes
+from reporting.layout import COLLECTED_TASKS, DEFAULT, PE, seed_dirs, shift_regimes
 
 __all__ = ["collect"]
 
@@ -28,8 +28,14 @@ def collect(runs: Path, out_results: Path) -> None:
     # run dirs that name no study go: preset=default runs to results/default, the oracle to
     # results/<task>, which every study without its own oracle reads)
     kinds = {
-        "joint": ("results.json", shift_regimes(runs / "joint"), TASKS, _joint_done, DEFAULT),
-        "bounds": ("bounds.json", [], TASKS, lambda r: True, ""),
+        "joint": (
+            "results.json",
+            shift_regimes(runs / "joint"),
+            COLLECTED_TASKS,
+            _joint_done,
+            DEFAULT,
+        ),
+        "bounds": ("bounds.json", [], COLLECTED_TASKS, lambda r: True, ""),
         PE: (
             "results.json",
             shift_regimes(runs / PE, (DEFAULT,)),

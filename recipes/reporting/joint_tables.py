@@ -10,6 +10,7 @@ from pathlib import Path
 
 from reporting.layout import (
     DEFAULT,
+    MUJOCO_TASKS,
     PAPER,
     SHIFT,
     SUPERSEDED,
@@ -355,6 +356,11 @@ def joint_studies(results: Path) -> list[str]:
     if any(recorded_runs(results / SUPERSEDED, t, "joint") for t in TASKS):
         heading = "### Table 1, preset=default before the monotone MM loop (superseded)"
         lines += joint_table(results, SUPERSEDED, heading, paper=True, note=SUPERSEDED_NOTE)
+    lines += ["", "## MuJoCo (generated)", ""]
+    lines.append("Layout as in Table 1, at preset=default; the families' own task configs.")
+    for task in MUJOCO_TASKS:
+        heading = f"### `task={task}`, preset=default"
+        lines += joint_table(results, DEFAULT, heading, tasks=(task,))
     lines += ["", "## Covariate shift (generated)", ""]
     lines.append("Layout as in Table 1; only the offline data differ from preset=default.")
     regimes = {

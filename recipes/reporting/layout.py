@@ -9,7 +9,9 @@ from pathlib import Path
 from reporting.numbers import mean_se
 
 __all__ = [
+    "COLLECTED_TASKS",
     "DEFAULT",
+    "MUJOCO_TASKS",
     "PAPER",
     "PE",
     "REPO",
@@ -27,6 +29,13 @@ __all__ = [
 REPO = Path(__file__).resolve().parents[2]
 
 TASKS = ("pendulum", "cartpole")
+"""The tasks of Table 1."""
+
+MUJOCO_TASKS = ("halfcheetah",)
+"""The MuJoCo benchmarks, reported in tables of their own."""
+
+COLLECTED_TASKS = (*TASKS, *MUJOCO_TASKS)
+"""Every task whose runs are collected into ``results/``."""
 
 SHIFT = "shift_"
 """Covariate-shift regimes: the study directories whose name starts with this."""
