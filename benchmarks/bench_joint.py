@@ -7,6 +7,9 @@ two-stage method alone (pendulum, seed 0), against our whole joint run (two-stag
 included).
 
     python -m benchmarks.bench_joint [--run-dir runs/joint/pendulum/seed0] [--run]
+
+``--against RUN_DIR`` compares the phase groups of two finished runs made on the same CPU
+(e.g. ``--run-dir runs/joint/halfcheetah/seed0 --against runs/joint/pendulum/seed2``).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         "--run-dir", type=Path, default=REPO / "runs" / "joint" / "pendulum" / "seed0"
     )
     parser.add_argument("--run", action="store_true", help="run the job first (tens of minutes)")
+    parser.add_argument("--against", type=Path, help="another finished run to compare with")
     args = parser.parse_args(argv)
     results_path = args.run_dir / "results.json"
     if args.run:
@@ -48,17 +52,22 @@ def main(argv: list[str] | None = None) -> list[dict]:
         print(f"no finished run at {args.run_dir} (pass --run to start one); skipped")
         return []
     phases = json.loads(results_path.read_text())["phases"]
+    other = None
+    if args.against is not None:
+        other = json.loads((args.against / "results.json").read_text())["phases"]
     rows = []
     for group, member in GROUPS.items():
         names = [name for name in phases if member(name)]
-        rows.append(
-            {
-                "figure": f"joint run: {group} ({len(names)} phases, s)",
-                "ours": sum(phases[name]["seconds"] for name in names),
-                "peak_rss_mb": max((phases[n].get("peak_rss_mb", 0.0) for n in names), default=None)
-                or None,
-            }
-        )
+        row = {
+            "figure": f"joint run: {group} ({len(names)} phases, s)",
+            "ours": sum(phases[name]["seconds"] for name in names),
+            "peak_rss_mb": max((phases[n].get("peak_rss_mb", 0.0) for n in names), default=None)
+            or None,
+        }
+        if other is not None:
+            base = sum(v["seconds"] for n, v in other.items() if member(n))
+            row.update(baseline=base, baseline_is=str(args.against), ratio=base / row["ours"])
+        rows.append(row)
     total = sum(p["seconds"] for p in phases.values())
     rows.append(
         {
