@@ -177,3 +177,21 @@ def test_the_authors_cartpole_pays_the_post_step_state_and_draws_their_lengths()
     spread = (ours[:, 2] - ref[:, 2]).std()
     assert 0.45 < float(spread) < 0.55  # std 0.5 = √0.25
     assert torch.equal(ours[:, [0, 1, 3]], ref[:, [0, 1, 3]])
+
+
+def test_the_authors_model_loss_below_h_min_is_a_named_error(tmp_path):
+    from conftest import make_trainer, tiny_config
+
+    config = tiny_config(outer=2)
+    config.penalty.model_loss_weighting = "unnormalised"
+    trainer = make_trainer(config, tmp_path)
+
+    def tiny_weights(state, phase):
+        # ŵ ≈ 0 on every offline transition: the next round's ℓ̃ ≈ 0, below the positive
+        # h̃_min of a decoder fitted at tiny budgets
+        if phase.name == "it2/iw0/ratio":
+            state.ratio_weight = torch.full_like(state.ratio_weight, 1e-6)
+
+    trainer.register_op("post_ratio_fit", tiny_weights)
+    with pytest.raises(ValueError, match="model_loss_weighting='unnormalised'"):
+        trainer.train()

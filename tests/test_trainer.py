@@ -253,7 +253,10 @@ def test_final_ratio_refit_adds_one_ratio_fit_before_the_penalty():
 def test_each_preset_runs_through_the_main_job_at_tiny_budgets(tmp_path):
     runs = {
         "default": ["sac.check_every=100", "objective.episodes=8"],
-        "paper": ["preset=paper"],
+        # at these budgets the decoder's NLL is positive and ŵ small, so the authors' ℓ̃ (the
+        # mean of ŵ·ℓ) falls below h̃_min: κ̃ is undefined (tests/test_paper_preset.py); the
+        # rest of preset=paper runs as it is
+        "paper": ["preset=paper", "penalty.model_loss_weighting=per_task"],
     }
     results = {}
     for preset, extra in runs.items():

@@ -99,7 +99,17 @@ def update_kappa(state: RunState, context: RunContext, name: str) -> None:
         kl_weight=kl_weight[config.penalty.model_loss_kl],
         weighting=config.penalty.model_loss_weighting,
     )
-    state.kappa = kappa(loss, state.h_min, config.penalty.c, config.gamma)
+    try:
+        state.kappa = kappa(loss, state.h_min, config.penalty.c, config.gamma)
+    except ValueError as err:
+        if config.penalty.model_loss_weighting != "unnormalised" or state.ratio_weight is None:
+            raise
+        raise ValueError(
+            f"{name}: {err} with penalty.model_loss_weighting='unnormalised' (the authors' ℓ̃, "
+            "the mean of ŵ·ℓ, falls below h̃_min when ŵ averages well below 1 on the offline "
+            "data; their code then takes the square root of a negative number); expected "
+            "'per_task' or 'joint', which are weighted means and stay above h̃_min"
+        ) from None
     context.log_scalar(name, state.kappa, state.completed)
     context.log_scalar(f"{name}_model_loss", float(loss), state.completed)
     context.log_scalar(f"{name}_h_min", state.h_min, state.completed)
