@@ -247,6 +247,28 @@ def test_runs_from_before_the_mm_loop_are_reported_last_as_superseded(report, tm
     )
 
 
+def test_runs_of_the_previous_paper_preset_get_a_table_after_the_current_one(report, tmp_path):
+    runs, results, doc = tmp_path / "runs", tmp_path / "res", tmp_path / "r.md"
+    _write(runs / "joint" / "paper" / "pendulum" / "seed0", _run(-70.0, -20.0, 50.0))
+    old = results / "paper_previous" / "pendulum"
+    old.mkdir(parents=True)
+    (old / "joint_seed0.json").write_text(json.dumps(_run(-78.0, -12.0, 66.0)))
+    (old / "policy_evaluation_seed0.json").write_text(json.dumps(_policy_run(40.0, 18.0)))
+    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
+    text = doc.read_text()
+    current = "\n".join(_section(text, "### Table 1, preset=paper"))
+    assert "+50.00 ± 0.10" in current and "+66.00" not in current
+    previous = _section(text, "### Table 1, the previous preset=paper")
+    assert previous[1].startswith("Previous preset=paper: made before 80215ee")
+    assert any(line.startswith("| pendulum | 0 | −78.00 | −12.00 | +66.00") for line in previous)
+    assert text.index("### Table 1, preset=paper") < text.index(
+        "### Table 1, the previous preset=paper"
+    )
+    policy = _section(text, "## Policy evaluation (generated)")
+    at = policy.index("### Policy evaluation, the previous preset=paper")
+    assert "| 0 | 40.00 | 18.00 |" in "\n".join(policy[at:])
+
+
 def test_the_policy_table_pairs_the_two_errors_per_task(report, tmp_path):
     run = _policy_run(2.0, 1.0)
     real = [-30.0, -20.0, -10.0]

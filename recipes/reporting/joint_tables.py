@@ -12,6 +12,8 @@ from reporting.layout import (
     DEFAULT,
     MUJOCO_TASKS,
     PAPER,
+    PAPER_PREVIOUS,
+    PAPER_PREVIOUS_NOTE,
     SHIFT,
     SUPERSEDED,
     SUPERSEDED_NOTE,
@@ -353,6 +355,9 @@ def joint_studies(results: Path) -> list[str]:
     lines = ["## Table 1 (generated)", "", *TABLE1_LEGEND]
     lines += joint_table(results, DEFAULT, "### Table 1, preset=default", paper=True)
     lines += joint_table(results, "paper", "### Table 1, preset=paper", paper=True)
+    if any(recorded_runs(results / PAPER_PREVIOUS, t, "joint") for t in TASKS):
+        heading = "### Table 1, the previous preset=paper"
+        lines += joint_table(results, PAPER_PREVIOUS, heading, paper=True, note=PAPER_PREVIOUS_NOTE)
     if any(recorded_runs(results / SUPERSEDED, t, "joint") for t in TASKS):
         heading = "### Table 1, preset=default before the monotone MM loop (superseded)"
         lines += joint_table(results, SUPERSEDED, heading, paper=True, note=SUPERSEDED_NOTE)

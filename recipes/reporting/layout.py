@@ -13,6 +13,8 @@ __all__ = [
     "DEFAULT",
     "MUJOCO_TASKS",
     "PAPER",
+    "PAPER_PREVIOUS",
+    "PAPER_PREVIOUS_NOTE",
     "PE",
     "REPO",
     "SHIFT",
@@ -49,6 +51,19 @@ SUPERSEDED = "superseded"
 SUPERSEDED_NOTE = (
     "Superseded: made at the defaults of b9dc89a (joint runs) and 0d80c14 (policy evaluation),"
     " before the monotone MM loop, SAC angle features and episode occupancy data"
+)
+
+PAPER_PREVIOUS = "paper_previous"
+"""The study of the ``preset=paper`` runs made before it followed the authors' code line by line
+(``results/paper_previous/<task>/``)."""
+
+PAPER_PREVIOUS_NOTE = (
+    "Previous preset=paper: made before 80215ee–cf945bc, which made preset=paper follow the"
+    " authors' code where the paper is silent (docs/deviations.md, Presets). These runs fitted"
+    " ŵ without scoring its warm start, ŵ and û four tasks a step, every fit with fixed"
+    " validation noise; collected > 4N occupancy samples with 4 sub-envs a task from the"
+    " initial law; self-normalised ℓ̃ jointly; fed û the task's encoding; took h̃_min at z = μ_m; ran SAC with softplus actor"
+    " std, default initialisation and one joint update; and drew the paper's cart-pole"
 )
 
 PAPER = {"pendulum": (-53.99, -11.26), "cartpole": (-58.49, -17.77)}

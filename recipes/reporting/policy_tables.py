@@ -6,7 +6,16 @@ from __future__ import annotations
 from pathlib import Path
 
 from reporting.joint_tables import header, not_run
-from reporting.layout import DEFAULT, PE, SUPERSEDED, SUPERSEDED_NOTE, recorded_runs, shift_regimes
+from reporting.layout import (
+    DEFAULT,
+    PAPER_PREVIOUS,
+    PAPER_PREVIOUS_NOTE,
+    PE,
+    SUPERSEDED,
+    SUPERSEDED_NOTE,
+    recorded_runs,
+    shift_regimes,
+)
 from reporting.numbers import fmt, mean_se, verdict
 
 __all__ = ["POLICY_COLUMNS", "error_cut", "policy_evaluation", "policy_table"]
@@ -67,11 +76,13 @@ def policy_table(results: Path, study: str) -> list[str]:
         DEFAULT: "preset=default",
         "paper": "preset=paper",
         SUPERSEDED: "preset=default before the monotone MM loop (superseded)",
+        PAPER_PREVIOUS: "the previous preset=paper",
     }
+    notes = {SUPERSEDED: SUPERSEDED_NOTE, PAPER_PREVIOUS: PAPER_PREVIOUS_NOTE}
     title = titles.get(study, f"regime `{study}`")
     lines = ["", f"### Policy evaluation, {title}", ""]
-    if study == SUPERSEDED:
-        lines += [f"{SUPERSEDED_NOTE}.", ""]
+    if study in notes:
+        lines += [f"{notes[study]}.", ""]
     found = recorded_runs(results / study, "pendulum", PE)
     if not found:
         return [*lines, not_run(Path(study, "pendulum", f"{PE}_seed<k>.json"))]
@@ -99,7 +110,9 @@ def policy_evaluation(results: Path) -> list[str]:
         "task (prediction = mean of 8 model samples with z = μ_m), averaged over the 100 tasks.",
     ]
     regimes = [s for s in shift_regimes(results) if recorded_runs(results / s, "pendulum", PE)]
-    superseded = [SUPERSEDED] if recorded_runs(results / SUPERSEDED, "pendulum", PE) else []
-    for study in (DEFAULT, "paper", *regimes, *superseded):
+    archived = [
+        s for s in (PAPER_PREVIOUS, SUPERSEDED) if recorded_runs(results / s, "pendulum", PE)
+    ]
+    for study in (DEFAULT, "paper", *regimes, *archived):
         lines += policy_table(results, study)
     return lines
