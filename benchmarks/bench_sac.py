@@ -8,7 +8,9 @@ best block is reported (the machine is shared; the best block is the least distu
 Then a short full planner loop (collect + update) is timed in transitions/s, and a roofline
 line puts the fused fp32 update beside this core's own matmul rate: its FLOPs (counted by
 ``torch.utils.flop_counter``), its GFLOP/s, and the GFLOP/s of dense fp32 matmuls of the
-planner's layer shape, measured in the same process.
+planner's layer shape, measured in the same process. ``narrow_orientation`` times the
+fused fp32 update with the narrow products (the first layer's weight and input gradients)
+in the transposed orientation against the plain one, interleaved in one process.
 
 Run: ``OMP_NUM_THREADS=1 python benchmarks/bench_sac.py``.
 """
@@ -110,6 +112,25 @@ def roofline(rounds: int = 5, block: int = 10, bf16: bool = False) -> dict[str, 
     }
 
 
+def narrow_orientation(rounds: int = 10, block: int = 20) -> dict[str, float]:
+    """Best-block updates/s of the fused fp32 update with ``mlp_passes.mm``'s transposed
+    orientation for narrow products (``NARROW`` = 16, the default) and without (0)."""
+    from iwvi.planning import mlp_passes
+
+    planner, default = _filled_planner(bf16=False), mlp_passes.NARROW
+    best = {"transposed (NARROW=16)": 0.0, "plain (NARROW=0)": 0.0}
+    try:
+        for _ in range(rounds):
+            for name, narrow in zip(best, (default, 0), strict=True):
+                mlp_passes.NARROW = narrow
+                start = time.thread_time()
+                planner.update(block)
+                best[name] = max(best[name], block / (time.thread_time() - start))
+    finally:
+        mlp_passes.NARROW = default
+    return best
+
+
 def profile_fused(bf16: bool, updates: int = 20, rows: int = 12) -> str:
     """A torch.profiler table of the fused update (self CPU time per op)."""
     from torch.profiler import ProfilerActivity, profile
@@ -135,6 +156,7 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         results[f"loop_transitions_per_s_B{num_envs}"] = loop_rates(num_envs, transitions)
     results["roofline"] = roofline(rounds=2 if args.quick else 5)
     results["roofline_bf16"] = roofline(rounds=2 if args.quick else 5, bf16=True)
+    results["narrow_orientation"] = narrow_orientation(rounds=2 if args.quick else 10)
     ref = results["updates_per_s"]["sacloss (eager, reference)"]
     print("\nSAC update, 256x256, batch 256, obs 4, action 1, torch threads = 1")
     print(f"{'variant':30s} {'updates/s':>10s} {'ratio':>7s}")
@@ -154,6 +176,11 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
             f"this core: {line['matmul_gflops']:.1f} GFLOP/s; fraction {line['fraction']:.2f}; "
             f"floor {line['floor_updates_per_s']:.0f} updates/s"
         )
+    narrow = results["narrow_orientation"]
+    plain = narrow["plain (NARROW=0)"]
+    print("\nfused fp32 update, narrow products transposed vs plain (updates/s)")
+    for name, rate in narrow.items():
+        print(f"{name:30s} {rate:10.1f} {rate / plain:7.3f}")
     if args.profile:
         for bf16 in (False, True):
             print(f"\nprofile of the fused update, bf16={bf16}")

@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import torch
 
-__all__ = ["Activations", "StackedMLP", "Weights", "affine", "mm", "relu_grad"]
+__all__ = ["NARROW", "Activations", "StackedMLP", "Weights", "affine", "mm", "relu_grad"]
 
 
 def affine(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -18,8 +18,31 @@ def affine(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.baddbmm(b.unsqueeze(-2), x, w.mT)
 
 
+NARROW = 16
+"""Products ``a @ b`` whose ``b`` has fewer columns than this (and ``a`` at least this many)
+are computed as ``(bᵀ aᵀ)ᵀ`` (0 turns the transposed orientation off)."""
+
+
 def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``a @ b`` as ``mm`` or ``bmm`` (``matmul``'s generic path is slower in bfloat16)."""
+    """``a @ b`` as ``mm`` or ``bmm`` (``matmul``'s generic path is slower in bfloat16).
+
+    A product with a long inner dimension and few output columns (the first layer's weight
+    gradient ``dpᵀ x`` and the input gradient ``dp W₀``, with 4 to 17 input features) is
+    computed in the transposed orientation, ``(bᵀ aᵀ)ᵀ``, and made contiguous: the BLAS
+    kernels of this shape run 4-5× faster that way on the CPUs measured
+    (docs/performance.md, "The fused update").
+
+    Example:
+        >>> a, b = torch.randn(256, 256), torch.randn(256, 5)
+        >>> torch.allclose(mm(a, b), a @ b, atol=1e-4)
+        True
+    """
+    if b.shape[-1] < NARROW <= a.shape[-1]:
+        return _mm(b.mT, a.mT).mT.contiguous()
+    return _mm(a, b)
+
+
+def _mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return torch.mm(a, b) if a.dim() == 2 else torch.bmm(a, b)
 
 
