@@ -110,6 +110,19 @@ def test_figures_come_from_the_lowest_finished_seed_that_has_them(report, tmp_pa
     assert not (figures / "fig6_two_stage_trajectories.png").exists()
 
 
+def test_the_joint_figure_is_the_iteration_the_run_returned(report, tmp_path):
+    runs, figures = tmp_path / "runs", tmp_path / "figures"
+    run_dir = runs / "joint" / "cartpole" / "seed0"
+    (run_dir / "figures").mkdir(parents=True)
+    for k in range(1, 6):
+        (run_dir / "figures" / f"it{k}_evaluation_trajectories.png").write_bytes(f"it{k}".encode())
+    (run_dir / "results.json").write_text(json.dumps({"joint_iteration": 5}))
+    lines = report.copy_figures([runs], figures)
+    assert (figures / "cartpole_joint_trajectories.png").read_bytes() == b"it5"
+    assert (figures / "cartpole_two_stage_trajectories.png").read_bytes() == b"it1"
+    assert any("`it5_evaluation_trajectories.png`" in line for line in lines)
+
+
 def test_a_later_report_from_higher_seeds_keeps_a_figure_copied_from_a_lower_one(report, tmp_path):
     figures = tmp_path / "figures"
 

@@ -13,6 +13,7 @@ from reporting.layout import DEFAULT, PE, TASKS, recorded_runs, seed_dirs, shift
 __all__ = [
     "DEFAULT_FIGURES",
     "FIGURE_SOURCES",
+    "JOINT_TRAJECTORIES",
     "OVER_PREDICTED",
     "RETURN_ERROR_FIGURE",
     "copy_figures",
@@ -22,6 +23,10 @@ __all__ = [
 ]
 
 
+JOINT_TRAJECTORIES = "it{joint}_evaluation_trajectories.png"
+"""The joint policy's trajectories: the figure of the iteration a run returned as joint
+(``results["joint_iteration"]``: 2 for Algorithm 2 at K = 2, the last kept one at larger K)."""
+
 DEFAULT_FIGURES = {
     # (run kind, task, figure in the run dir) -> name under docs/figures
     (PE, "pendulum", "fig1_standard_vi_behaviour.png"): "fig1_standard_vi.png",
@@ -30,9 +35,9 @@ DEFAULT_FIGURES = {
     (PE, "pendulum", "fig4_standard_vi_mu_vs_viscosity.png"): "fig4_mu_standard_vi.png",
     (PE, "pendulum", "fig5_iw_vi_mu_vs_viscosity.png"): "fig5_mu_iw_vi.png",
     ("joint", "pendulum", "it1_evaluation_trajectories.png"): "fig6_two_stage_trajectories.png",
-    ("joint", "pendulum", "it2_evaluation_trajectories.png"): "fig7_joint_trajectories.png",
+    ("joint", "pendulum", JOINT_TRAJECTORIES): "fig7_joint_trajectories.png",
     ("joint", "cartpole", "it1_evaluation_trajectories.png"): "cartpole_two_stage_trajectories.png",
-    ("joint", "cartpole", "it2_evaluation_trajectories.png"): "cartpole_joint_trajectories.png",
+    ("joint", "cartpole", JOINT_TRAJECTORIES): "cartpole_joint_trajectories.png",
 }
 
 
@@ -41,7 +46,7 @@ def figures_of(studies: tuple[str, ...]) -> dict[tuple[str, str, str], str]:
     ``<name>_<study>.png``: ``(run kind, study/task, figure in the run dir) -> docs name``.
 
     Example:
-        >>> figures_of(("paper",))[("joint", "paper/pendulum", "it2_evaluation_trajectories.png")]
+        >>> figures_of(("paper",))[("joint", "paper/pendulum", JOINT_TRAJECTORIES)]
         'fig7_joint_trajectories_paper.png'
     """
     figures = dict(DEFAULT_FIGURES)
@@ -74,17 +79,20 @@ def copy_figures(runs: list[Path], dest: Path, recorded: tuple[str, ...] = ()) -
     ).items():
         # the lowest finished seed (with a results.json) that has the figure
         found = sorted(
-            (seed, path / "figures" / name)
+            (seed, source)
             for root in runs
             for seed, path in seed_dirs(root / kind / task)
-            if (path / "results.json").exists() and (path / "figures" / name).exists()
+            if (path / "results.json").exists()
+            and (source := path / "figures" / _run_figure(name, path)).exists()
         )
         earlier = sources.get(target) if (dest / target).exists() else None
         if found and (earlier is None or found[0][0] <= earlier):
             seed, source = found[0]
             shutil.copyfile(source, dest / target)
             sources[target] = seed
-            lines.append(f"- [{target}](figures/{target}) ({kind}, {task}, seed {seed}: `{name}`)")
+            lines.append(
+                f"- [{target}](figures/{target}) ({kind}, {task}, seed {seed}: `{source.name}`)"
+            )
         elif (dest / target).exists():
             from_seed = "" if earlier is None else f", seed {earlier}"
             lines.append(
@@ -92,6 +100,14 @@ def copy_figures(runs: list[Path], dest: Path, recorded: tuple[str, ...] = ()) -
             )
     sources_file.write_text(json.dumps(dict(sorted(sources.items())), indent=1) + "\n")
     return lines
+
+
+def _run_figure(name: str, run_dir: Path) -> str:
+    """``name`` with the run's joint iteration filled in (see :data:`JOINT_TRAJECTORIES`)."""
+    if "{joint}" not in name:
+        return name
+    result = json.loads((run_dir / "results.json").read_text())
+    return name.format(joint=result.get("joint_iteration", 2))
 
 
 OVER_PREDICTED = 5.0
