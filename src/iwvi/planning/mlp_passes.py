@@ -30,7 +30,7 @@ def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     gradient ``dpᵀ x`` and the input gradient ``dp W₀``, with 4 to 17 input features) is
     computed in the transposed orientation, ``(bᵀ aᵀ)ᵀ``, and made contiguous: the BLAS
     kernels of this shape run 4-5× faster that way on the CPUs measured
-    (docs/performance.md, "The fused update").
+    (docs/performance.md, "Narrow products").
 
     Example:
         >>> a, b = torch.randn(256, 256), torch.randn(256, 5)
