@@ -6,9 +6,10 @@ is a full gradient step as the planner takes it: replay sample, gradients, Adam 
 and critics, ``SoftUpdate``. Blocks of updates are interleaved across variants and the
 best block is reported (the machine is shared; the best block is the least disturbed).
 Then a short full planner loop (collect + update) is timed in transitions/s, and a roofline
-line puts the fused fp32 update beside this core's own matmul rate: its FLOPs (counted by
-``torch.utils.flop_counter``), its GFLOP/s, and the GFLOP/s of dense fp32 matmuls of the
-planner's layer shape, measured in the same process. ``narrow_orientation`` times the
+line puts each fused update (fp32 and bf16, eager and compiled: ``SACConfig(compile=True)``)
+beside this core's own matmul rate in its precision: its FLOPs (counted by
+``torch.utils.flop_counter``), its GFLOP/s, and the GFLOP/s of dense matmuls of the planner's
+layer shape, measured in the same process. ``narrow_orientation`` times the
 fused fp32 update with the narrow products (the first layer's weight and input gradients)
 in the transposed orientation against the plain one, interleaved in one process.
 
@@ -30,8 +31,18 @@ from iwvi.tasks import CartpoleSwingUp, TaskFamilyEnv
 
 VARIANTS = {
     "sacloss (eager, reference)": {"update": "sacloss"},
-    "fused fp32": {"update": "fused", "bf16": False},
-    "fused bf16": {"update": "fused", "bf16": True},
+    "fused fp32": {"update": "fused", "bf16": False, "compile": False},
+    "fused fp32 compiled": {"update": "fused", "bf16": False, "compile": True},
+    "fused bf16": {"update": "fused", "bf16": True, "compile": False},
+    "fused bf16 compiled": {"update": "fused", "bf16": True, "compile": True},
+}
+
+
+ROOFLINES = {
+    "roofline": {"bf16": False, "compile": False},
+    "roofline_compiled": {"bf16": False, "compile": True},
+    "roofline_bf16": {"bf16": True, "compile": False},
+    "roofline_bf16_compiled": {"bf16": True, "compile": True},
 }
 
 
@@ -71,14 +82,17 @@ def loop_rates(num_envs: int, transitions: int = 1_024) -> dict[str, float]:
             **overrides,
         )
         planner.train(256, progress=False)
+        planner.update(3)  # a compiled pass compiles here, outside the timed loop
         start = time.thread_time()
         planner.train(transitions, progress=False)
         out[name] = transitions / (time.thread_time() - start)
     return out
 
 
-def roofline(rounds: int = 5, block: int = 10, bf16: bool = False) -> dict[str, float]:
-    """The fused fp32 update against this core's dense fp32 matmul rate, in one process.
+def roofline(
+    rounds: int = 5, block: int = 10, bf16: bool = False, compile: bool = False
+) -> dict[str, float]:
+    """The fused update against this core's dense matmul rate of its precision, in one process.
 
     Returns ``gflop_per_update`` (counted), ``update_gflops`` (best block),
     ``matmul_gflops`` (best block of ``[512, 256] @ [256, 256]``, the planner's largest layer
@@ -87,9 +101,9 @@ def roofline(rounds: int = 5, block: int = 10, bf16: bool = False) -> dict[str, 
     """
     from torch.utils.flop_counter import FlopCounterMode
 
-    planner = _filled_planner(bf16=bf16)
+    planner, counted = (_filled_planner(bf16=bf16, compile=c) for c in (compile, False))
     with FlopCounterMode(display=False) as counter:
-        planner.update(1)
+        counted.update(1)  # the same FLOPs as the compiled pass, counted in the eager one
     flops = counter.get_total_flops()
     dtype = torch.bfloat16 if bf16 else torch.float32
     a, b = torch.randn(512, 256, dtype=dtype), torch.randn(256, 256, dtype=dtype)
@@ -154,8 +168,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
     results = {"updates_per_s": update_rates(rounds=rounds)}
     for num_envs in (1, 8):
         results[f"loop_transitions_per_s_B{num_envs}"] = loop_rates(num_envs, transitions)
-    results["roofline"] = roofline(rounds=2 if args.quick else 5)
-    results["roofline_bf16"] = roofline(rounds=2 if args.quick else 5, bf16=True)
+    for name, precision in ROOFLINES.items():
+        results[name] = roofline(rounds=2 if args.quick else 5, **precision)
     results["narrow_orientation"] = narrow_orientation(rounds=2 if args.quick else 10)
     ref = results["updates_per_s"]["sacloss (eager, reference)"]
     print("\nSAC update, 256x256, batch 256, obs 4, action 1, torch threads = 1")
@@ -168,11 +182,12 @@ def main(argv: list[str] | None = None) -> dict[str, dict[str, float]]:
         print(f"{'variant':30s} {'transitions/s':>14s}")
         for name, rate in results[key].items():
             print(f"{name:30s} {rate:14.1f}")
-    for key, name in (("roofline", "fp32"), ("roofline_bf16", "bf16")):
-        line = results[key]
+    for key, precision in ROOFLINES.items():
+        line, dtype = results[key], ("bf16" if precision["bf16"] else "fp32")
+        name = dtype + (" compiled" if precision["compile"] else " eager")
         print(
             f"\nroofline, fused {name}: {line['gflop_per_update']:.3f} GFLOP per update at "
-            f"{line['update_gflops']:.1f} GFLOP/s; dense {name} matmul [512,256]x[256,256] on "
+            f"{line['update_gflops']:.1f} GFLOP/s; dense {dtype} matmul [512,256]x[256,256] on "
             f"this core: {line['matmul_gflops']:.1f} GFLOP/s; fraction {line['fraction']:.2f}; "
             f"floor {line['floor_updates_per_s']:.0f} updates/s"
         )
@@ -210,14 +225,15 @@ def table_rows(results: dict[str, dict[str, float]]) -> list[dict]:
                         "peak_rss_mb": peak_rss_mb(),
                     }
                 )
-    for key, name in (("roofline", "fp32"), ("roofline_bf16", "bf16")):
-        line = results[key]
+    for key, precision in ROOFLINES.items():
+        line, dtype = results[key], ("bf16" if precision["bf16"] else "fp32")
+        name = dtype + (" compiled" if precision["compile"] else " eager")
         rows.append(
             {
                 "figure": f"SAC fused {name} update (GFLOP/s)",
                 "ours": line["update_gflops"],
                 "baseline": line["matmul_gflops"],
-                "baseline_is": f"dense {name} matmul [512,256]x[256,256], same core",
+                "baseline_is": f"dense {dtype} matmul [512,256]x[256,256], same core",
                 "ratio": line["fraction"],
                 "peak_rss_mb": peak_rss_mb(),
             }

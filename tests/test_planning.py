@@ -42,8 +42,9 @@ def reference_loss(specs, obs_keys, hidden=(256, 256), angle_dims=(), actor_std=
     return loss
 
 
-def fused_of(loss, specs, bf16=False, actor_std="softplus"):
-    return FusedSACGradients.from_sac_loss(loss, *action_bounds(specs[1]), 0.99, bf16, actor_std)
+def fused_of(loss, specs, bf16=False, actor_std="softplus", compile=False):
+    bounds = action_bounds(specs[1])
+    return FusedSACGradients.from_sac_loss(loss, *bounds, 0.99, bf16, actor_std, compile)
 
 
 def random_batch(specs, obs_keys, n=256, seed=1):
@@ -438,3 +439,30 @@ def test_critic_first_computes_the_actor_loss_with_the_stepped_critics():
         torch.testing.assert_close(got, want.grad, rtol=0, atol=0)
     assert torch.equal(out["loss_actor"], again["loss_actor"])
     assert not torch.equal(out["loss_actor"], reference["loss_actor"])  # the order matters
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("order", ["joint", "critic_first"])
+def test_compiled_pass_gives_the_eager_gradients(order):
+    """``compile=True`` runs the same pass through inductor: losses and every gradient equal
+    the eager pass's to float32 rounding, in both update orders, and the parameters it
+    writes are the networks' own."""
+    specs, keys = BELIEF_SPECS, BELIEF_KEYS
+    batch = SACBatch.from_tensordict(random_batch(specs, keys, n=64), keys)
+    noise = torch.randn(2, 64, specs[1].shape[-1], generator=torch.Generator().manual_seed(4))
+    results = []
+    for compile in (False, True):
+        torch.manual_seed(0)
+        loss = reference_loss(specs, keys, hidden=(32, 32))
+        optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
+        fused = fused_of(loss, specs, compile=compile)
+        assert fused.compiled is compile
+        between = optimizer.step if order == "critic_first" else None
+        # two calls (with critic_first the second sees stepped critics): the compiled code reruns
+        losses = [fused(batch, noise, between=between) for _ in range(2)]
+        results.append((losses[-1], [p.grad.clone() for p in fused.parameters]))
+    (eager_losses, eager_grads), (losses, grads) = results
+    for key in ("loss_actor", "loss_qvalue"):
+        torch.testing.assert_close(losses[key], eager_losses[key], rtol=1e-5, atol=1e-6)
+    for got, want in zip(grads, eager_grads, strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)

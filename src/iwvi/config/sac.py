@@ -6,10 +6,13 @@ from dataclasses import dataclass
 
 from iwvi.utils.checks import check_field
 
-__all__ = ["WARM_START_MODES", "SACConfig"]
+__all__ = ["COMPILE_MIN_UPDATES", "WARM_START_MODES", "SACConfig"]
 
 WARM_START_MODES = ("warm", "warm_optimizer", "cold_critic")
 """What a warm start copies: the networks; the networks and Adam's state; the actor only."""
+
+COMPILE_MIN_UPDATES = 20_000
+"""Updates a phase must take for ``SACConfig(compile=None)`` to compile the fused pass."""
 
 
 @dataclass
@@ -82,6 +85,13 @@ class SACConfig:
     init: str = "default"
     """Initialisation of actor and critics: ``"default"`` (PyTorch's) or ``"xavier"``
     (Xavier-uniform weights, zero biases, the authors' SAC)."""
+    compile: bool | None = None
+    """Fused update on the CPU only: compile its gradient pass once with ``torch.compile``
+    (inductor fuses the elementwise ops and casts between the matmuls; docs/performance.md,
+    "Compiled update"). ``None`` (default): compile where a phase takes at least
+    :data:`COMPILE_MIN_UPDATES` updates, so that the seconds of compiling pay, and a C++
+    compiler is on ``PATH``; ``True``: always; ``False``: eager. A run's results change only
+    within the rounding of its precision."""
     cuda_graph: bool = True
     """On a CUDA device, the fused update (joint order) is captured once as a CUDA graph and
     replayed for every later update: no kernel launches from Python, no host sync. Off, or
@@ -125,3 +135,13 @@ class SACConfig:
     def buffer_capacity(self) -> int:
         """Replay capacity actually used."""
         return self.buffer_size if self.buffer_size is not None else self.total_transitions
+
+    @property
+    def num_updates(self) -> int:
+        """Gradient updates of a full phase: ``utd_ratio`` per transition after the warm-up.
+
+        Example:
+            >>> SACConfig(total_transitions=30_000, warmup_transitions=10_000).num_updates
+            20000
+        """
+        return max(self.total_transitions - self.warmup_transitions, 0) * self.utd_ratio

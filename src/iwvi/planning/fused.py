@@ -14,7 +14,10 @@ What makes it faster than the autograd path:
 - no autograd graph, no TensorDict or distribution objects on the hot path;
 - optionally (``bf16=True``), the hidden-layer matmuls and activations use bfloat16 while
   the master weights, the first layer (belief means that differ in the third digit would not
-  survive bfloat16 rounding), the heads, the losses and the gradients stay float32.
+  survive bfloat16 rounding), the heads, the losses and the gradients stay float32;
+- optionally (``compile=True``), the pass is compiled once with ``torch.compile``: inductor
+  fuses its elementwise ops and casts between the matmuls and removes most of the per-op
+  dispatch (docs/performance.md, "Compiled update").
 """
 
 from __future__ import annotations
@@ -146,6 +149,8 @@ class FusedSACGradients:
         scale_min: floor of the actor's std mapping.
         scale_lb: lower bound of the actor's std mapping.
         actor_std: the actor's std mapping (see above).
+        compile: compile the pass with ``torch.compile`` (static shapes; the first call of
+            each batch shape compiles, in seconds; needs the C++ compiler inductor uses).
 
     With ``between`` (:meth:`__call__`), the critics' gradients are written first and
     ``between()`` runs (an optimiser step of the critics: the critic-first order of the
@@ -180,6 +185,7 @@ class FusedSACGradients:
         scale_min: float = SCALE_MIN,
         scale_lb: float = SCALE_LB,
         actor_std: str = "softplus",
+        compile: bool = False,
     ) -> None:
         if actor_std not in ACTOR_STDS:
             raise ValueError(f"actor_std={actor_std!r}; expected one of {ACTOR_STDS}")
@@ -207,6 +213,11 @@ class FusedSACGradients:
         self.log_alpha = torch.as_tensor(log_alpha, device=device)
         self.gamma = float(gamma)
         self.tanh_lim = 1.0 - torch.finfo(torch.float32).resolution
+        self.compiled = compile
+        passes = (self._joint_pass, self._critic_pass, self._actor_pass)
+        if compile:
+            passes = tuple(torch.compile(f, dynamic=False, fullgraph=True) for f in passes)
+        self._joint, self._critic_first_half, self._actor_second_half = passes
 
     @classmethod
     def from_sac_loss(
@@ -217,6 +228,7 @@ class FusedSACGradients:
         gamma: float,
         bf16: bool = False,
         actor_std: str = "softplus",
+        compile: bool = False,
     ) -> FusedSACGradients:
         """The fused gradients of a ``SACLoss(num_qvalue_nets=2, loss_function="l2",
         fixed_alpha=True)`` without a value network, on the networks of
@@ -241,6 +253,7 @@ class FusedSACGradients:
             gamma,
             bf16,
             actor_std=actor_std,
+            compile=compile,
         )
 
     @torch.no_grad()
@@ -262,22 +275,42 @@ class FusedSACGradients:
         """
         if noise is None:
             noise = torch.randn(2, *batch.action.shape, device=batch.action.device)
-        actor_w = self.actor.prepare()
-        critic_w = self.critic.prepare()
-        pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, actor_w)
-        loss_q, critic_grads = self._critic_part(batch, pass_, critic_w)
-        if between is not None:
-            for p, g in zip(self.critic_parameters, critic_grads, strict=True):
+        if between is None:
+            loss_q, loss_actor, grads = self._joint(batch, noise)
+            for p, g in zip(self.parameters, grads, strict=True):
                 p.grad = g
-            between()
-            critic_w = self.critic.prepare()  # the critics as they are now
-        loss_actor, actor_grads = self._actor_part(batch.obs, pass_, critic_w, actor_w)
+            return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
+        pass_, loss_q, critic_grads = self._critic_first_half(batch, noise)
+        for p, g in zip(self.critic_parameters, critic_grads, strict=True):
+            p.grad = g
+        between()  # the critics' parameters change here; the actor's pass reads them after
+        loss_actor, actor_grads = self._actor_second_half(batch.obs, pass_)
         for p, g in zip(self.actor_parameters, actor_grads, strict=True):
             p.grad = g
-        if between is None:
-            for p, g in zip(self.critic_parameters, critic_grads, strict=True):
-                p.grad = g
         return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
+
+    def _joint_pass(
+        self, batch: SACBatch, noise: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        """Both losses and every gradient (actor's, then critics') from the same networks."""
+        actor_w, critic_w = self.actor.prepare(), self.critic.prepare()
+        pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, actor_w)
+        loss_q, critic_grads = self._critic_part(batch, pass_, critic_w)
+        loss_actor, actor_grads = self._actor_part(batch.obs, pass_, critic_w, actor_w)
+        return loss_q, loss_actor, actor_grads + critic_grads
+
+    def _critic_pass(
+        self, batch: SACBatch, noise: torch.Tensor
+    ) -> tuple[_ActorPass, torch.Tensor, list[torch.Tensor]]:
+        """The actor's forward, ``loss_qvalue`` and the critics' gradients."""
+        pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, self.actor.prepare())
+        return (pass_, *self._critic_part(batch, pass_, self.critic.prepare()))
+
+    def _actor_pass(
+        self, obs: torch.Tensor, pass_: _ActorPass
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``loss_actor`` and the actor's gradients, with the critics as they are now."""
+        return self._actor_part(obs, pass_, self.critic.prepare(), self.actor.prepare())
 
     def _std(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The actor's std of its raw output, and the std's derivative in the raw output."""

@@ -3,6 +3,8 @@ then Adam and ``SoftUpdate``, in as many threads as the updates are given."""
 
 from __future__ import annotations
 
+import os
+import shutil
 from collections.abc import Sequence
 
 import torch
@@ -13,7 +15,7 @@ from torchrl.data import ReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from iwvi.config.sac import SACConfig
+from iwvi.config.sac import COMPILE_MIN_UPDATES, SACConfig
 from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
 from iwvi.planning.modules import (
     action_bounds,
@@ -24,7 +26,25 @@ from iwvi.planning.modules import (
 )
 from iwvi.utils.threads import torch_threads
 
-__all__ = ["SACUpdate"]
+__all__ = ["SACUpdate", "compile_fused"]
+
+
+def compile_fused(config: SACConfig, device: torch.device) -> bool:
+    """Whether the fused pass of ``config`` on ``device`` is compiled: never off the CPU
+    (CUDA replays a graph instead) or without ``update="fused"``; ``config.compile`` where
+    set, else where a phase takes at least :data:`~iwvi.config.sac.COMPILE_MIN_UPDATES`
+    updates and the C++ compiler inductor calls (``$CXX``, else ``g++``) is on ``PATH``.
+
+    Example:
+        >>> compile_fused(SACConfig(total_transitions=1_000), torch.device("cpu"))
+        False
+    """
+    if config.update != "fused" or device.type != "cpu":
+        return False
+    if config.compile is not None:
+        return config.compile
+    has_compiler = shutil.which(os.environ.get("CXX", "g++")) is not None
+    return config.num_updates >= COMPILE_MIN_UPDATES and has_compiler
 
 
 class SACUpdate:
@@ -40,7 +60,8 @@ class SACUpdate:
         obs_keys: the observation entries, concatenated.
         action_key: where the action is.
         batch_size: transitions per step.
-        bf16: whether ``fused`` runs its hidden layers in bfloat16.
+        bf16: whether ``fused`` runs its hidden layers in bfloat16 (``fused.compiled`` says
+            whether its pass is compiled).
         critic_first: step the critics before the actor's loss is computed (the authors'
             order) instead of one step on both losses of the same networks.
         graphed: capture the fused update as a CUDA graph (CUDA only; its Adam must be
@@ -92,7 +113,8 @@ class SACUpdate:
     ) -> SACUpdate:
         """The networks of ``config`` for ``env`` (:func:`~iwvi.planning.make_sac_modules`),
         their ``SACLoss``, Adam, ``SoftUpdate`` and, with ``config.update="fused"``, the fused
-        gradients in the precision ``config.bf16`` resolves to, on ``env.device``."""
+        gradients in the precision ``config.bf16`` resolves to, on ``env.device``, compiled
+        where :func:`compile_fused` says so."""
         device = torch.device(env.device if env.device is not None else "cpu")
         angles = resolve_angle_dims(env, config.angle_features, angle_dims)
         nets = make_sac_modules(
@@ -116,7 +138,9 @@ class SACUpdate:
         low, high = action_bounds(env.action_spec)
         grads = None
         if fused:
-            grads = FusedSACGradients.from_sac_loss(loss, low, high, gamma, bf16, config.actor_std)
+            grads = FusedSACGradients.from_sac_loss(
+                loss, low, high, gamma, bf16, config.actor_std, compile_fused(config, device)
+            )
         return cls(
             loss,
             optimizer,
