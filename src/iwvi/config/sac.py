@@ -88,9 +88,10 @@ class SACConfig:
     compile: bool | None = None
     """Fused update on the CPU only: compile its gradient pass once with ``torch.compile``
     (inductor fuses the elementwise ops and casts between the matmuls; docs/performance.md,
-    "Compiled update"). ``None`` (default): compile where a phase takes at least
-    :data:`COMPILE_MIN_UPDATES` updates, so that the seconds of compiling pay, and a C++
-    compiler is on ``PATH``; ``True``: always; ``False``: eager. A run's results change only
+    "Compiled update"). ``None`` (default): compile a bfloat16 pass (float32 gained little or
+    lost on the CPUs measured) of a phase of at least :data:`COMPILE_MIN_UPDATES` updates, so
+    that the seconds of compiling pay, where a C++ compiler is on ``PATH``; ``True``: always;
+    ``False``: eager. A run's results change only
     within the rounding of its precision."""
     cuda_graph: bool = True
     """On a CUDA device, the fused update (joint order) is captured once as a CUDA graph and

@@ -29,14 +29,17 @@ from iwvi.utils.threads import torch_threads
 __all__ = ["SACUpdate", "compile_fused"]
 
 
-def compile_fused(config: SACConfig, device: torch.device) -> bool:
-    """Whether the fused pass of ``config`` on ``device`` is compiled: never off the CPU
-    (CUDA replays a graph instead) or without ``update="fused"``; ``config.compile`` where
-    set, else where a phase takes at least :data:`~iwvi.config.sac.COMPILE_MIN_UPDATES`
-    updates and the C++ compiler inductor calls (``$CXX``, else ``g++``) is on ``PATH``.
+def compile_fused(config: SACConfig, device: torch.device, bf16: bool) -> bool:
+    """Whether the fused pass of ``config`` on ``device`` (in bfloat16 where ``bf16``) is
+    compiled: never off the CPU (CUDA replays a graph instead) or without
+    ``update="fused"``; ``config.compile`` where set; else only a bfloat16 pass (where the
+    compiled pass was measured faster: 1.30×, against 1.06× and 0.62× in float32 on the two
+    CPUs of docs/performance.md, "Compiled update") of a phase of at least
+    :data:`~iwvi.config.sac.COMPILE_MIN_UPDATES` updates, with the C++ compiler inductor
+    calls (``$CXX``, else ``g++``) on ``PATH``.
 
     Example:
-        >>> compile_fused(SACConfig(total_transitions=1_000), torch.device("cpu"))
+        >>> compile_fused(SACConfig(total_transitions=1_000), torch.device("cpu"), True)
         False
     """
     if config.update != "fused" or device.type != "cpu":
@@ -44,7 +47,7 @@ def compile_fused(config: SACConfig, device: torch.device) -> bool:
     if config.compile is not None:
         return config.compile
     has_compiler = shutil.which(os.environ.get("CXX", "g++")) is not None
-    return config.num_updates >= COMPILE_MIN_UPDATES and has_compiler
+    return bf16 and config.num_updates >= COMPILE_MIN_UPDATES and has_compiler
 
 
 class SACUpdate:
@@ -139,7 +142,7 @@ class SACUpdate:
         grads = None
         if fused:
             grads = FusedSACGradients.from_sac_loss(
-                loss, low, high, gamma, bf16, config.actor_std, compile_fused(config, device)
+                loss, low, high, gamma, bf16, config.actor_std, compile_fused(config, device, bf16)
             )
         return cls(
             loss,
