@@ -96,6 +96,7 @@ def test_joblib_multirun_two_workers_then_rerun_skips_finished(tmp_path):
     assert "Joblib.Parallel(n_jobs=2" in output and "is launching 2 jobs" in output
     _check_jobs(tmp_path, output, driver)
     assert "it2/evaluation done in" in output  # the phases report here when they run
+    assert re.search(r"it1/planning done in [\d.]+s  \(updates in (bf16|fp32)\)", output)
 
     checkpoints = {
         seed: (tmp_path / "runs" / "pendulum" / f"seed{seed}" / "checkpoint.pt").read_bytes()

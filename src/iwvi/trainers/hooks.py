@@ -120,14 +120,18 @@ def register_progress_hooks(trainer: Trainer) -> None:
     total = len(trainer.phases)
 
     def report(state: RunState, phase: Phase) -> None:
-        seconds = state.results["phases"].get(phase.name, {}).get("seconds", float("nan"))
+        entry = state.results["phases"].get(phase.name, {})
+        seconds = entry.get("seconds", float("nan"))
         extra = ""
+        if "bf16" in entry:  # a SAC phase: the precision of its updates
+            compiled = ", compiled" if entry.get("compiled") else ""
+            extra = f"  (updates in {'bf16' if entry['bf16'] else 'fp32'}{compiled})"
         if phase.hook == "post_evaluation":
             evaluation = state.last_evaluation
             extra = f"  return {evaluation.mean:.2f} ± {evaluation.stderr:.2f}"
         mm = state.iteration(phase.iteration).get("mm") if phase.hook == "post_planning" else None
         if mm is not None:
-            extra = "  " + describe_mm_step(mm)
+            extra += "  " + describe_mm_step(mm)
         print(
             f"[{state.completed}/{total}] {phase.name} done in {seconds:.1f}s{extra}",
             file=sys.stderr,
