@@ -24,12 +24,13 @@ from benchmarks.bench_sac import _filled_planner
 from benchmarks.common import comparison_row, print_table, setup
 from iwvi.models import BAMDPModel
 from iwvi.planning import SACConfig, SACPlanner
+from iwvi.planning.update import describe_updates
 from iwvi.utils.threads import plan_threads
 
 
 def phase_seconds(transitions: int, update_threads: int, warmup: int = 2_000) -> tuple[float, str]:
     """Wall seconds of a planning phase's learning part (the warm-up is not timed), and its
-    update's precision ("bf16 compiled", "fp32", ...)."""
+    updates' precision (``describe_updates``: "bf16, compiled", "fp32", ...)."""
     torch.manual_seed(0)
     cfg = SACConfig(num_envs=8, warmup_transitions=warmup, total_transitions=warmup + transitions)
     env = sim_env(BAMDPModel(2, 1), 8)
@@ -39,9 +40,7 @@ def phase_seconds(transitions: int, update_threads: int, warmup: int = 2_000) ->
     start = time.perf_counter()
     planner.train(transitions, progress=False)
     seconds = time.perf_counter() - start
-    fused = planner.learner.fused
-    compiled = " compiled" if fused is not None and fused.compiled else ""
-    return seconds, ("bf16" if planner.bf16 else "fp32") + compiled
+    return seconds, describe_updates(planner.bf16, planner.learner.compiled)
 
 
 def update_rate(threads: int, bf16: bool = False, rounds: int = 6, block: int = 20) -> float:

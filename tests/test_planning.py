@@ -457,6 +457,8 @@ def test_compiled_pass_gives_the_eager_gradients(order):
         optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
         fused = fused_of(loss, specs, compile=compile)
         assert fused.compiled is compile
+        params = [p for p in loss.parameters() if p.requires_grad]
+        assert [id(p) for p in fused.parameters] == [id(p) for p in params]
         between = optimizer.step if order == "critic_first" else None
         # two calls (with critic_first the second sees stepped critics): the compiled code reruns
         losses = [fused(batch, noise, between=between) for _ in range(2)]

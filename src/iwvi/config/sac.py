@@ -91,8 +91,7 @@ class SACConfig:
     "Compiled update"). ``None`` (default): compile a bfloat16 pass (float32 gained little or
     lost on the CPUs measured) of a phase of at least :data:`COMPILE_MIN_UPDATES` updates, so
     that the seconds of compiling pay, where a C++ compiler is on ``PATH``; ``True``: always;
-    ``False``: eager. A run's results change only
-    within the rounding of its precision."""
+    ``False``: eager. A run's results change only within the rounding of its precision."""
     cuda_graph: bool = True
     """On a CUDA device, the fused update (joint order) is captured once as a CUDA graph and
     replayed for every later update: no kernel launches from Python, no host sync. Off, or

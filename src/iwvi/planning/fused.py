@@ -280,11 +280,11 @@ class FusedSACGradients:
             for p, g in zip(self.parameters, grads, strict=True):
                 p.grad = g
             return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
-        pass_, loss_q, critic_grads = self._critic_first_half(batch, noise)
+        pass_, actor_w, loss_q, critic_grads = self._critic_first_half(batch, noise)
         for p, g in zip(self.critic_parameters, critic_grads, strict=True):
             p.grad = g
         between()  # the critics' parameters change here; the actor's pass reads them after
-        loss_actor, actor_grads = self._actor_second_half(batch.obs, pass_)
+        loss_actor, actor_grads = self._actor_second_half(batch.obs, pass_, actor_w)
         for p, g in zip(self.actor_parameters, actor_grads, strict=True):
             p.grad = g
         return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
@@ -301,16 +301,18 @@ class FusedSACGradients:
 
     def _critic_pass(
         self, batch: SACBatch, noise: torch.Tensor
-    ) -> tuple[_ActorPass, torch.Tensor, list[torch.Tensor]]:
-        """The actor's forward, ``loss_qvalue`` and the critics' gradients."""
-        pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, self.actor.prepare())
-        return (pass_, *self._critic_part(batch, pass_, self.critic.prepare()))
+    ) -> tuple[_ActorPass, Weights, torch.Tensor, list[torch.Tensor]]:
+        """The actor's forward (and the actor weights it used, which the critics' step leaves
+        alone), ``loss_qvalue`` and the critics' gradients."""
+        actor_w = self.actor.prepare()
+        pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, actor_w)
+        return (pass_, actor_w, *self._critic_part(batch, pass_, self.critic.prepare()))
 
     def _actor_pass(
-        self, obs: torch.Tensor, pass_: _ActorPass
+        self, obs: torch.Tensor, pass_: _ActorPass, actor_w: Weights
     ) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """``loss_actor`` and the actor's gradients, with the critics as they are now."""
-        return self._actor_part(obs, pass_, self.critic.prepare(), self.actor.prepare())
+        return self._actor_part(obs, pass_, self.critic.prepare(), actor_w)
 
     def _std(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The actor's std of its raw output, and the std's derivative in the raw output."""

@@ -336,7 +336,7 @@ class SACPlanner:
         out: dict[str, Any] = {
             "phase": {
                 "bf16": self.bf16,
-                "compiled": self.learner.fused is not None and self.learner.fused.compiled,
+                "compiled": self.learner.compiled,
                 "diverged_steps": counts["diverged"],
                 "non_finite_steps": counts["non_finite"],
             }

@@ -26,7 +26,7 @@ from iwvi.planning.modules import (
 )
 from iwvi.utils.threads import torch_threads
 
-__all__ = ["SACUpdate", "compile_fused"]
+__all__ = ["SACUpdate", "compile_fused", "describe_updates"]
 
 
 def compile_fused(config: SACConfig, device: torch.device, bf16: bool) -> bool:
@@ -48,6 +48,16 @@ def compile_fused(config: SACConfig, device: torch.device, bf16: bool) -> bool:
         return config.compile
     has_compiler = shutil.which(os.environ.get("CXX", "g++")) is not None
     return bf16 and config.num_updates >= COMPILE_MIN_UPDATES and has_compiler
+
+
+def describe_updates(bf16: bool, compiled: bool) -> str:
+    """How a phase's SAC updates ran, for logs and benchmark tables.
+
+    Example:
+        >>> describe_updates(True, True), describe_updates(False, False)
+        ('bf16, compiled', 'fp32')
+    """
+    return ("bf16" if bf16 else "fp32") + (", compiled" if compiled else "")
 
 
 class SACUpdate:
@@ -187,6 +197,11 @@ class SACUpdate:
                 for key, value in losses.items():
                     total[key] = total[key] + value if key in total else value
         return {key: value / num_updates for key, value in total.items()}
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the fused pass runs compiled (:func:`compile_fused`)."""
+        return self.fused is not None and self.fused.compiled
 
     @property
     def captured(self) -> bool:

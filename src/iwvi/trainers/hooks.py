@@ -31,6 +31,7 @@ from iwvi.evaluation.figures import (
     plot_return_error,
     plot_trajectories,
 )
+from iwvi.planning.update import describe_updates
 from iwvi.trainers.phases import Phase
 from iwvi.trainers.state import RunState
 from iwvi.trainers.trainer import Trainer
@@ -124,8 +125,9 @@ def register_progress_hooks(trainer: Trainer) -> None:
         seconds = entry.get("seconds", float("nan"))
         extra = ""
         if "bf16" in entry:  # a SAC phase: the precision of its updates
-            compiled = ", compiled" if entry.get("compiled") else ""
-            extra = f"  (updates in {'bf16' if entry['bf16'] else 'fp32'}{compiled})"
+            extra = (
+                f"  (updates in {describe_updates(entry['bf16'], entry.get('compiled', False))})"
+            )
         if phase.hook == "post_evaluation":
             evaluation = state.last_evaluation
             extra = f"  return {evaluation.mean:.2f} ± {evaluation.stderr:.2f}"
