@@ -365,6 +365,32 @@ def test_oracle_is_the_mean_over_its_seeds(report, tmp_path):
     assert report.oracle(results, "paper", "pendulum")[::2] == (-7.0, 1)
 
 
+def test_runs_of_another_family_variant_get_no_shared_oracle(report, tmp_path):
+    results = tmp_path / "res"
+    (results / "cartpole").mkdir(parents=True)
+    (results / "cartpole" / "bounds_seed0.json").write_text('{"oracle": {"mean": -20.0}}')
+    for task, variant in (("cartpole", "authors"), ("pendulum", "authors")):
+        run = _run(-30.0, -25.0, 5.0) | {"provenance": {"config": {"variant": variant}}}
+        (results / "paper" / task).mkdir(parents=True)
+        (results / "paper" / task / "joint_seed0.json").write_text(json.dumps(run))
+    (results / "pendulum").mkdir()
+    (results / "pendulum" / "bounds_seed0.json").write_text('{"oracle": {"mean": -10.0}}')
+    rows = {
+        task: next(
+            line
+            for line in report.joint_table(results, "paper", "### t")
+            if f"| {task} | 1 |" in line
+        )
+        for task in ("cartpole", "pendulum")
+    }
+    # the authors' cart-pole is another family than the paper's the oracle ran on: no gap
+    assert rows["cartpole"].endswith("| 1 / 0 / 0 | — | — |")
+    # the authors' pendulum is the paper's: the shared oracle applies, (-30 + 80) / 70 = 0.71
+    assert "| −10.00 (1 seed) | 0.71 / 0.79 |" in rows["pendulum"]
+    (results / "paper" / "cartpole" / "bounds_seed0.json").write_text('{"oracle": {"mean": -18.0}}')
+    assert report.oracle(results, "paper", "cartpole", shared=False)[::2] == (-18.0, 1)
+
+
 def test_a_policy_below_random_closes_a_negative_share_with_a_minus_sign(report, tmp_path):
     runs, results = tmp_path / "runs", tmp_path / "res"
     _write(runs / "joint" / "cartpole" / "seed0", _run(-70.0, -82.0, -12.0, random=-80.0))

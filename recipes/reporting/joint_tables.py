@@ -19,6 +19,7 @@ from reporting.layout import (
     SUPERSEDED_NOTE,
     TASKS,
     oracle,
+    paper_family,
     recorded_runs,
     shift_regimes,
 )
@@ -288,7 +289,8 @@ def joint_table(
         if not rows:
             lines.append(f"| {task} | 0 | | not run yet |" + " |" * (len(summary) - 4))
             continue
-        lines.append(_summary_row(task, rows, oracle(results, study, task), paper))
+        bound = oracle(results, study, task, shared=paper_family(task, rows))
+        lines.append(_summary_row(task, rows, bound, paper))
         verdicts.append(f"- {verdict_line(task, rows)}")
         per_seed += [seed_row(task, seed, r) for seed, r in rows]
     iterations = iteration_table(results, study, found)
@@ -322,7 +324,7 @@ def iteration_table(
     lines = ["", "Per outer iteration (runs with `joint.outer_iterations` > 2):", ""]
     lines += header(ITERATION_COLUMNS)
     for task, rows in long.items():
-        bound = oracle(results, study, task)
+        bound = oracle(results, study, task, shared=paper_family(task, rows))
         for seed, r in rows:
             random_ = r.get("bounds", {}).get("random", {}).get("mean")
             for k in sorted(r["iterations"], key=int):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from iwvi.tasks import variant_settings
 from reporting.numbers import mean_se
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "SUPERSEDED_NOTE",
     "TASKS",
     "oracle",
+    "paper_family",
     "recorded_runs",
     "seed_dirs",
     "shift_regimes",
@@ -90,15 +92,36 @@ def recorded_runs(results: Path, task: str, kind: str) -> list[tuple[int, dict]]
     return [(seed, json.loads(p.read_text())) for seed, p in seeds]
 
 
-def oracle(results: Path, study: str, task: str) -> tuple[float, float, int] | None:
+def paper_family(task: str, runs: list[tuple[int, dict]]) -> bool:
+    """Whether every run of ``runs`` drew ``task``'s paper family (its config's ``variant``
+    sets nothing the paper's does not; a run without provenance counts as the paper's).
+
+    Example:
+        >>> run = lambda v: (0, {"provenance": {"config": {"variant": v}}})
+        >>> paper_family("pendulum", [run("authors")]), paper_family("cartpole", [run("authors")])
+        (True, False)
+    """
+    paper = variant_settings(task)
+    return all(
+        variant_settings(task, r.get("provenance", {}).get("config", {}).get("variant", "paper"))
+        == paper
+        for _, r in runs
+    )
+
+
+def oracle(
+    results: Path, study: str, task: str, shared: bool = True
+) -> tuple[float, float, int] | None:
     """Mean, s.e. and number of seeds of the oracle's return on ``task``: the study's own
-    ``bounds_seed<k>.json`` files, else those of ``results/<task>/``; ``None`` without any.
+    ``bounds_seed<k>.json`` files, else (if ``shared``: the study's runs are of the family the
+    shared oracle was run on, the paper's) those of ``results/<task>/``; ``None`` without any.
 
     Example:
         >>> oracle(Path("/nonexistent"), "paper", "pendulum") is None
         True
     """
-    for root in dict.fromkeys((results / study, results)):
+    roots = (results / study, results) if shared else (results / study,)
+    for root in dict.fromkeys(roots):
         values = [
             b["oracle"]["mean"] for _, b in recorded_runs(root, task, "bounds") if "oracle" in b
         ]

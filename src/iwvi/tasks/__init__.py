@@ -29,6 +29,7 @@ from iwvi.tasks.registry import (
     family_class,
     make_family,
     register_family,
+    variant_settings,
 )
 
 register_gym_envs()
@@ -53,4 +54,5 @@ __all__ = [
     "register_family",
     "register_gym_envs",
     "upright_reward",
+    "variant_settings",
 ]

@@ -20,6 +20,7 @@ __all__ = [
     "family_class",
     "make_family",
     "register_family",
+    "variant_settings",
 ]
 
 _FAMILIES: dict[str, type[TaskFamily]] = {
@@ -107,6 +108,27 @@ def family_class(name: str) -> type[TaskFamily]:
     )
 
 
+def variant_settings(name: str, variant: str = "paper") -> dict[str, Any]:
+    """The constructor arguments ``variant`` sets for family ``name`` (a copy; ``{}`` where
+    it is the paper's family), so two variants can be told apart without building them.
+
+    Raises:
+        ValueError: naming the variant and the variants ``name`` has.
+
+    Example:
+        >>> variant_settings("pendulum", "authors") == variant_settings("pendulum")
+        True
+        >>> variant_settings("cartpole", "ref")
+        {'pole_length_range': (0.3, 0.4), 'initial_law': 'ref'}
+    """
+    variants = _VARIANTS.get(name, {"paper": {}, "authors": {}})
+    if variant not in variants:
+        raise ValueError(
+            f"variant={variant!r} for task {name!r}; expected one of {sorted(variants)}"
+        )
+    return dict(variants[variant])
+
+
 def make_family(name: str, variant: str = "paper", **overrides: Any) -> TaskFamily:
     """Builds a task family by name.
 
@@ -126,10 +148,4 @@ def make_family(name: str, variant: str = "paper", **overrides: Any) -> TaskFami
         UniformBox(viscosity=[0, 1])
     """
     family_cls = family_class(name)
-    variants = _VARIANTS.get(name, {"paper": {}, "authors": {}})
-    if variant not in variants:
-        raise ValueError(
-            f"variant={variant!r} for task {name!r}; expected one of {sorted(variants)}"
-        )
-    kwargs = {**variants[variant], **overrides}
-    return family_cls(**kwargs)
+    return family_cls(**{**variant_settings(name, variant), **overrides})
