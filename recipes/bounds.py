@@ -5,7 +5,9 @@ to its state (``bounds.oracle_transitions`` transitions; with ``bounds.oracle_be
 its best checked iterate). Both are evaluated with the same evaluator and evaluation seed as
 ``joint_opt.py``/``two_stage.py``, so their per-task returns pair with the methods'. The
 oracle's training checkpoints every ``checkpoint_every`` transitions to
-``oracle_progress.pt``; the same command resumes there after a kill.
+``oracle_progress.pt``; the same command resumes there after a kill. ``bounds.json`` records
+where its numbers come from (``provenance``: commit, config, command, machine) as of the
+first start, each resume appended to ``provenance["resumes"]``.
 
     python recipes/bounds.py task=pendulum seed=0
     python recipes/bounds.py task=pendulum seed=1 bounds.oracle_transitions=300000
@@ -24,7 +26,7 @@ from iwvi.config import eval_kwargs, task_family
 from iwvi.evaluation.bounds import evaluate_bounds
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
 from iwvi.trainers.phases.policy import oracle_settings
-from iwvi.trainers.provenance import describe_start
+from iwvi.trainers.provenance import record_start_file
 from startup import started
 
 
@@ -40,6 +42,8 @@ def main(cfg: DictConfig) -> None:
         sac, objective = oracle_settings(config, family)
         progress_path = run_dir / "oracle_progress.pt"
         resume = load_checkpoint(progress_path) if progress_path.exists() else None
+        starts_path = run_dir / "bounds_starts.json"  # where the numbers come from, meanwhile
+        provenance = record_start_file(starts_path, config, resumed=resume is not None)
         bounds = evaluate_bounds(
             family,
             eval_kwargs(config),
@@ -53,9 +57,10 @@ def main(cfg: DictConfig) -> None:
             checkpoint_every=config.checkpoint_every,
             update_threads=threads.update,
         )
-        bounds["provenance"] = describe_start(config)
+        bounds["provenance"] = provenance
         out.write_text(json.dumps(bounds, indent=2))
         progress_path.unlink(missing_ok=True)
+        starts_path.unlink()
     print(json.dumps({name: round(b["mean"], 2) for name, b in bounds.items() if "mean" in b}))
 
 

@@ -795,6 +795,9 @@ def test_bounds_recipe_oracle_keeps_its_best_check_and_leaves_no_progress_file(t
         bounds["oracle"]["kept_transitions"] == max(checks, key=lambda c: c["mean"])["transitions"]
     )
     assert not (tmp_path / "oracle_progress.pt").exists()
+    assert not (tmp_path / "bounds_starts.json").exists()
+    assert bounds["provenance"]["resumes"] == []
+    assert bounds["provenance"]["config"]["bounds"]["oracle_transitions"] == 96
 
 
 def test_a_run_made_before_a_config_field_existed_is_resumed_not_refused(tmp_path):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import importlib.metadata
+import json
 import shlex
 import subprocess
 import sys
@@ -24,7 +25,14 @@ from typing import Any
 
 from iwvi.trainers.machine import describe_machine
 
-__all__ = ["PACKAGES", "describe_start", "git_state", "package_versions", "record_start"]
+__all__ = [
+    "PACKAGES",
+    "describe_start",
+    "git_state",
+    "package_versions",
+    "record_start",
+    "record_start_file",
+]
 
 PACKAGES = ("iwvi", "torch", "tensordict", "torchrl", "gymnasium", "numpy", "hydra-core", "mujoco")
 """The distributions whose versions a run records (absent ones are left out)."""
@@ -99,3 +107,25 @@ def record_start(results: dict[str, Any], config: Any) -> None:
         return
     start.pop("config")
     provenance["resumes"].append(start)
+
+
+def record_start_file(path: Path, config: Any, resumed: bool) -> dict[str, Any]:
+    """:func:`record_start` for a job whose results are written only at its end (the bounds):
+    the starts are kept in the JSON file ``path`` meanwhile. ``resumed``: this start continues
+    the work the record in ``path`` began (it is appended as a resume); otherwise the record
+    starts afresh. Returns the provenance to write beside the results.
+
+    Example:
+        >>> import tempfile
+        >>> from iwvi.config import RunConfig
+        >>> path = Path(tempfile.mkdtemp()) / "starts.json"
+        >>> first = record_start_file(path, RunConfig(), resumed=False)
+        >>> len(record_start_file(path, RunConfig(), resumed=True)["resumes"])
+        1
+        >>> record_start_file(path, RunConfig(), resumed=False)["resumes"]
+        []
+    """
+    results = json.loads(path.read_text()) if resumed and path.exists() else {}
+    record_start(results, config)
+    path.write_text(json.dumps(results))
+    return results["provenance"]
