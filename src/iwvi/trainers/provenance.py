@@ -119,10 +119,11 @@ def record_start_file(path: Path, config: Any, resumed: bool) -> dict[str, Any]:
         >>> import tempfile
         >>> from iwvi.config import RunConfig
         >>> path = Path(tempfile.mkdtemp()) / "starts.json"
-        >>> first = record_start_file(path, RunConfig(), resumed=False)
+        >>> record_start_file(path, RunConfig(), resumed=False)["resumes"]
+        []
         >>> len(record_start_file(path, RunConfig(), resumed=True)["resumes"])
         1
-        >>> record_start_file(path, RunConfig(), resumed=False)["resumes"]
+        >>> record_start_file(path, RunConfig(), resumed=False)["resumes"]  # a fresh start
         []
     """
     results = json.loads(path.read_text()) if resumed and path.exists() else {}
