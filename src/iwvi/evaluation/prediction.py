@@ -22,7 +22,13 @@ from iwvi.evaluation.real import discounted_returns
 from iwvi.tasks.base import TaskFamily
 from iwvi.tasks.env import TaskFamilyEnv
 
-__all__ = ["BehaviourPrediction", "planned_return_error", "predict_behaviour", "real_behaviour"]
+__all__ = [
+    "BehaviourPrediction",
+    "mean_latent_env",
+    "planned_return_error",
+    "predict_behaviour",
+    "real_behaviour",
+]
 
 
 @dataclass
@@ -65,8 +71,20 @@ def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
     return states, env.family.transition_reward(states[:, :-1], action, states[:, 1:])
 
 
-def _mean_latent_env(bamdp: LearnedBAMDP, samples: int) -> SimulationBAMDPEnv:
-    """The simulation MDP of each task with ``z = μ_m``, ``samples`` sub-envs per task."""
+def mean_latent_env(bamdp: LearnedBAMDP, samples: int) -> SimulationBAMDPEnv:
+    """The simulation MDP of each task with ``z = μ_m``, ``samples`` sub-envs per task
+    (task-major: sub-env ``m · samples + k`` runs task ``m``).
+
+    Example:
+        >>> from iwvi.models import BAMDPModel
+        >>> from iwvi.models.belief import GridBelief
+        >>> from iwvi.tasks import ViscousPendulum
+        >>> model = BAMDPModel(2, 1)
+        >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
+        >>> bamdp = LearnedBAMDP(ViscousPendulum(), model, torch.zeros(3, 1), torch.zeros(3, 1), belief)
+        >>> mean_latent_env(bamdp, samples=2).batch_size
+        torch.Size([6])
+    """
     num_tasks, device = bamdp.num_tasks, bamdp.task_loc.device
     return SimulationBAMDPEnv(
         bamdp,
@@ -166,7 +184,7 @@ def predict_behaviour(
 
     real, real_reward = real_behaviour(family, task_params, policy, initial_state, steps, seed)
 
-    sim_env = _mean_latent_env(bamdp, samples)
+    sim_env = mean_latent_env(bamdp, samples)
     sim_env.set_seed(seed)
     sim, sim_reward = _rollout_from(sim_env, policy, initial_state, steps)
     return BehaviourPrediction(
@@ -214,7 +232,7 @@ def planned_return_error(
         torch.manual_seed(seed)  # env construction may reseed the global stream: forked
         real_env = TaskFamilyEnv(family, batch_size=[num_tasks], device=device, params=task_params)
         real_env = TransformedEnv(real_env, BeliefTransform(bamdp.belief))
-        sim_env = _mean_latent_env(bamdp, 1)
+        sim_env = mean_latent_env(bamdp, 1)
         real_env.set_seed(seed)
         sim_env.set_seed(seed)
         start = real_env.reset()["observation"]

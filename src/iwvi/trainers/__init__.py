@@ -17,6 +17,7 @@ from iwvi.trainers.context import (
     make_run_state,
 )
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitConfig, FitResult
+from iwvi.trainers.loading import load_run
 from iwvi.trainers.model_fit import fit_vae
 from iwvi.trainers.prior_fit import VampPriorLoss, fit_belief_prior, fit_vamp_prior
 from iwvi.trainers.state import BeliefPrior, RunState
@@ -36,6 +37,7 @@ __all__ = [
     "fit_belief_prior",
     "fit_vae",
     "fit_vamp_prior",
+    "load_run",
     "make_model",
     "make_penalty",
     "make_ratio",
