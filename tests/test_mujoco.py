@@ -72,6 +72,17 @@ def test_a_changed_scale_changes_the_next_state_and_the_same_params_repeat(cheet
     assert torch.equal(out[:2], base[:2]) and torch.equal(
         out[2:], cheetah.step(state, action, heavy)[2:]
     )
+    # a [tasks, steps] batch of 2 distinct tasks steps in 2 models, whatever its size
+    fresh = HalfCheetahMassDamping()
+    many = fresh.step(
+        state.repeat(50, 1).reshape(2, 100, -1),
+        action.repeat(50, 1).reshape(2, 100, -1),
+        mixed[[0, 2]].repeat_interleave(100, 0).reshape(2, 100, -1),
+    )
+    assert len(fresh.pool) == 2 and many.shape == (2, 100, 17)
+    assert torch.equal(many[0, :4], base) and torch.equal(
+        many[1, :4], cheetah.step(state, action, heavy)
+    )
 
 
 def test_named_scales_touch_only_their_elements():

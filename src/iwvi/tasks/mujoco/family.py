@@ -4,8 +4,9 @@
 parameter scales model fields (body masses, dof damping, geom friction, gravity, actuator
 gear), on every element or on named ones (:class:`FieldScale`). ``dynamics`` steps all ``B``
 states at once, each in a model that holds its own task's scales, through
-``mujoco.rollout`` (one call, ``frame_skip`` substeps each); the models are kept in a pool
-and rewritten only where a task's parameters changed.
+``mujoco.rollout`` (one call, ``frame_skip`` substeps each); the models, one per distinct
+parameter row of the batch, are kept in a pool and rewritten only where a task's parameters
+changed.
 """
 
 from __future__ import annotations
@@ -307,9 +308,11 @@ class MujocoFamily(TaskFamily):
         initial[:, self.qpos_columns] = s[:, :nk]
         initial[:, self.qvel_columns] = s[:, nk:]
         control = np.repeat(a[:, None, :], self.frame_skip, axis=1)
-        trajectory, _ = rollout.rollout(
-            self.models_for(np.ascontiguousarray(p)), self.data, initial, control
-        )
+        # one model per distinct task: a [tasks, steps] batch needs `tasks` models, not one a row
+        distinct, row_model = np.unique(p, axis=0, return_inverse=True)
+        pool = self.models_for(np.ascontiguousarray(distinct))
+        models = [pool[i] for i in row_model.reshape(-1)]
+        trajectory, _ = rollout.rollout(models, self.data, initial, control)
         last = trajectory[:, -1]
         nxt = np.concatenate((last[:, self.qpos_columns], last[:, self.qvel_columns]), -1)
         return torch.from_numpy(nxt).to(state.device, state.dtype).reshape(*batch, self.state_dim)
