@@ -4,7 +4,8 @@ For each run (the agent it ended with) it rolls the planned policy in each offli
 real MDP and in the model (``z = μ_m``) and scores the decoder's true one-step NLL and û,
 both minus h̃_min, on the offline data, on the policy's real transitions and on the pairs the
 policy visits in the model (:func:`iwvi.evaluation.planned_penalty_check`). Writes nothing
-unless ``--out`` names a new file (a JSON object keyed by run directory).
+unless ``--out`` names a new file: ``{"provenance": ..., "runs": {run directory: summary}}``,
+the provenance naming the commit, command and machine it was made with.
 
     python recipes/penalty_check.py runs/joint/halfcheetah/seed0
     python recipes/penalty_check.py runs/joint/halfcheetah/seed* --out penalty_check.json
@@ -20,6 +21,7 @@ import torch
 
 from iwvi.evaluation import planned_penalty_check
 from iwvi.trainers import RunContext, load_run
+from iwvi.trainers.provenance import describe_start
 
 COLUMNS = (
     ("offline/nll_mean", "NLL off"),
@@ -63,13 +65,15 @@ def main(argv: list[str] | None = None) -> None:
     if args.out is not None and args.out.exists():
         parser.error(f"--out {args.out} exists; name a new file")
     torch.set_num_threads(1)  # small batched rollouts: one thread is the fast setting here
+    provenance = describe_start({"seed": args.seed})
     summaries = {}
     print("run".ljust(48) + "".join(label.rjust(9) for _, label in COLUMNS))
     for run_dir in args.runs:
         summary = summaries[str(run_dir)] = check_run(run_dir, args.seed)
         print(str(run_dir).ljust(48) + "".join(f"{summary[key]:9.2f}" for key, _ in COLUMNS))
     if args.out is not None:
-        args.out.write_text(json.dumps(summaries, indent=2) + "\n")
+        record = {"provenance": provenance, "runs": summaries}
+        args.out.write_text(json.dumps(record, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -78,7 +78,9 @@ def test_a_belief_conditioned_penalty_is_refused_by_name(finished_run):
 def test_recipe_prints_each_run_and_never_overwrites(finished_run, tmp_path, capsys):
     out = tmp_path / "check.json"
     penalty_check_main([str(finished_run), "--out", str(out)])
-    summary = json.loads(out.read_text())[str(finished_run)]
+    record = json.loads(out.read_text())
+    summary = record["runs"][str(finished_run)]
+    assert record["provenance"]["commit"] and record["provenance"]["config"] == {"seed": 0}
     assert str(finished_run) in capsys.readouterr().out
     assert {"kappa", "h_min", "simulated/nll_mean", "simulated/penalty_paid"} <= set(summary)
     before = out.read_text()
