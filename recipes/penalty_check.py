@@ -3,9 +3,13 @@
 For each run (the agent it ended with) it rolls the planned policy in each offline task's
 real MDP and in the model (``z = μ_m``) and scores the decoder's true one-step NLL and û,
 both minus h̃_min, on the offline data, on the policy's real transitions and on the pairs the
-policy visits in the model (:func:`iwvi.evaluation.planned_penalty_check`). Writes nothing
-unless ``--out`` names a new file: ``{"provenance": ..., "runs": {run directory: summary}}``,
-the provenance naming the commit, command and machine it was made with.
+policy visits in the model (:func:`iwvi.evaluation.planned_penalty_check`). Then it scores
+other candidate error signals at the same pairs (:mod:`iwvi.evaluation.error_signals`: the
+decoder's own spread, the disagreement of ``--ensemble`` decoders refitted on bootstraps of
+the offline data, the run's last ŵ), each by its rank correlation with the true NLL and its
+AUROC for the pairs above the offline 99th percentile. Writes nothing unless ``--out`` names
+a new file: ``{"provenance": ..., "runs": {run directory: summary}}``, the provenance naming
+the commit, command and machine it was made with.
 
     python recipes/penalty_check.py runs/joint/halfcheetah/seed0
     python recipes/penalty_check.py runs/joint/halfcheetah/seed* --out penalty_check.json
@@ -19,7 +23,13 @@ from pathlib import Path
 
 import torch
 
-from iwvi.evaluation import planned_penalty_check
+from iwvi.evaluation import (
+    ensemble_nll,
+    error_signals,
+    fit_decoder_ensemble,
+    planned_penalty_check,
+    signal_summary,
+)
 from iwvi.trainers import RunContext, load_run
 from iwvi.trainers.provenance import describe_start
 
@@ -36,8 +46,13 @@ COLUMNS = (
 )
 
 
-def check_run(run_dir: Path, seed: int = 0) -> dict[str, float]:
-    """:meth:`~iwvi.evaluation.PenaltyCheck.summary` of the agent ``run_dir`` ended with."""
+SIGNAL_COLUMNS = ("spearman", "auroc", "rise")
+
+
+def check_run(run_dir: Path, seed: int = 0, ensemble: int = 5) -> dict[str, float]:
+    """:meth:`~iwvi.evaluation.PenaltyCheck.summary` of the agent ``run_dir`` ended with, and
+    :func:`~iwvi.evaluation.signal_summary` under ``signals/`` (``ensemble`` decoders; 0
+    leaves the ensemble out; ŵ only where the run fitted one)."""
     config, family, state = load_run(run_dir)
     context = RunContext(config, family)
     shift = float(state.h_min) if config.penalty.shift_by_h_min else 0.0
@@ -53,24 +68,54 @@ def check_run(run_dir: Path, seed: int = 0) -> dict[str, float]:
         gamma=config.gamma,
         seed=seed,
     )
-    return {"kappa": float(state.kappa), "h_min": float(state.h_min), **check.summary()}
+    members, scores = None, {}
+    if ensemble > 0:
+        members = fit_decoder_ensemble(
+            state.model, state.data, state.task_loc, members=ensemble, seed=seed
+        )
+        decoder = float(check.nll["offline"].mean()) + float(state.h_min)
+        fit = ensemble_nll(members, state.data, state.task_loc).mean()
+        scores["signals/ensemble_disagreement/offline_nll_vs_decoder"] = float(fit) - decoder
+    ratio = state.ratio if state.ratio_weight is not None else None
+    signals = error_signals(
+        check, state.model, state.penalty, state.task_loc, state.task_log_var, members, ratio
+    )
+    scores.update({f"signals/{k}": v for k, v in signal_summary(signals, check.nll).items()})
+    return {"kappa": float(state.kappa), "h_min": float(state.h_min), **check.summary(), **scores}
+
+
+def signal_lines(summary: dict[str, float]) -> list[str]:
+    """One printed line per scored signal of ``summary``: ρ, AUROC and rise (sim pairs)."""
+    names = sorted({key.split("/")[1] for key in summary if key.startswith("signals/")} - {"nll"})
+    header = "  signal".ljust(26) + "".join(col.rjust(9) for col in SIGNAL_COLUMNS)
+    return [header] + [
+        f"  {name:<24}"
+        + "".join(f"{summary[f'signals/{name}/{col}']:9.2f}" for col in SIGNAL_COLUMNS)
+        for name in names
+    ]
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+", help="run directories")
     parser.add_argument("--out", type=Path, help="a new JSON file for the summaries")
-    parser.add_argument("--seed", type=int, default=0, help="seeds the rollouts")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the rollouts and the ensemble")
+    parser.add_argument(
+        "--ensemble", type=int, default=5, help="decoders refitted for the disagreement (0: none)"
+    )
     args = parser.parse_args(argv)
     if args.out is not None and args.out.exists():
         parser.error(f"--out {args.out} exists; name a new file")
+    if args.ensemble < 0:
+        parser.error(f"--ensemble {args.ensemble}; expected a count >= 0")
     torch.set_num_threads(1)  # small batched rollouts: one thread is the fast setting here
-    provenance = describe_start({"seed": args.seed})
+    provenance = describe_start({"seed": args.seed, "ensemble": args.ensemble})
     summaries = {}
     print("run".ljust(48) + "".join(label.rjust(9) for _, label in COLUMNS))
     for run_dir in args.runs:
-        summary = summaries[str(run_dir)] = check_run(run_dir, args.seed)
+        summary = summaries[str(run_dir)] = check_run(run_dir, args.seed, args.ensemble)
         print(str(run_dir).ljust(48) + "".join(f"{summary[key]:9.2f}" for key, _ in COLUMNS))
+        print("\n".join(signal_lines(summary)))
     if args.out is not None:
         record = {"provenance": provenance, "runs": summaries}
         args.out.write_text(json.dumps(record, indent=2) + "\n")

@@ -77,13 +77,21 @@ def test_a_belief_conditioned_penalty_is_refused_by_name(finished_run):
 
 def test_recipe_prints_each_run_and_never_overwrites(finished_run, tmp_path, capsys):
     out = tmp_path / "check.json"
-    penalty_check_main([str(finished_run), "--out", str(out)])
+    penalty_check_main([str(finished_run), "--out", str(out), "--ensemble", "2"])
     record = json.loads(out.read_text())
     summary = record["runs"][str(finished_run)]
-    assert record["provenance"]["commit"] and record["provenance"]["config"] == {"seed": 0}
-    assert str(finished_run) in capsys.readouterr().out
+    config = record["provenance"]["config"]
+    assert record["provenance"]["commit"] and config == {"seed": 0, "ensemble": 2}
+    printed = capsys.readouterr().out
+    assert str(finished_run) in printed and "ensemble_disagreement" in printed
     assert {"kappa", "h_min", "simulated/nll_mean", "simulated/penalty_paid"} <= set(summary)
+    for signal in ("u_hat", "decoder_sigma", "ensemble_disagreement", "log_ratio"):  # a joint run
+        assert -1.0 <= summary[f"signals/{signal}/spearman"] <= 1.0
+    # û scored as a signal is the check's own û: the same rank correlation
+    assert summary["signals/u_hat/spearman"] == pytest.approx(summary["simulated/spearman"])
     before = out.read_text()
     with pytest.raises(SystemExit):
         penalty_check_main([str(finished_run), "--out", str(out)])
+    with pytest.raises(SystemExit):
+        penalty_check_main([str(finished_run), "--ensemble", "-1"])
     assert out.read_text() == before

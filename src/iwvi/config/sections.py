@@ -159,6 +159,10 @@ class PenaltyConfig:
     h_min_z: str = "mean"
     """the z of h̃_min: mean (z = μ_m, as eq. 13 reads) or sample (one z ~ q_m per task, the
     authors' code)"""
+    ratio_coef: float = 0.0
+    """λ of an extra charge λ·max(log ŵ, 0) per simulated step wherever a density ratio has
+    been fitted (the joint iterations): it grows off the offline data, where û stays flat (not
+    in the paper; docs/deviations.md). 0: none, the paper's reward"""
 
     def __post_init__(self) -> None:
         check_field(self, "c", self.c >= 0, ">= 0")
@@ -181,6 +185,8 @@ class PenaltyConfig:
         check_field(
             self, "h_min_z", self.h_min_z in ("mean", "sample"), "one of ('mean', 'sample')"
         )
+        check_field(self, "ratio_coef", self.ratio_coef >= 0, ">= 0")
+        check_field(self, "ratio_coef", self.ratio_coef == 0 or self.c > 0, "0 when penalty.c is 0")
 
 
 @dataclass

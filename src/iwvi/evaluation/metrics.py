@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-__all__ = ["spearman"]
+__all__ = ["auroc", "spearman"]
 
 
 def _ranks(x: torch.Tensor) -> torch.Tensor:
@@ -30,3 +30,20 @@ def spearman(x: torch.Tensor, y: torch.Tensor) -> float:
     rx, ry = _ranks(x.flatten()), _ranks(y.flatten())
     rx, ry = rx - rx.mean(), ry - ry.mean()
     return float((rx * ry).sum() / (rx.norm() * ry.norm()).clamp_min(1e-300))
+
+
+def auroc(score: torch.Tensor, positive: torch.Tensor) -> float:
+    """Area under the ROC curve of ``score`` for the boolean labels ``positive``: the chance
+    that a positive scores above a negative (ties count half); NaN if a class is empty.
+
+    Example:
+        >>> auroc(torch.tensor([0.1, 0.4, 0.35, 0.8]), torch.tensor([False, False, True, True]))
+        0.75
+    """
+    score, positive = score.flatten(), positive.flatten().bool()
+    num_pos = int(positive.sum())
+    num_neg = positive.numel() - num_pos
+    if num_pos == 0 or num_neg == 0:
+        return float("nan")
+    rank_sum = float(_ranks(score)[positive].sum()) + num_pos  # 1-based ranks
+    return (rank_sum - num_pos * (num_pos + 1) / 2) / (num_pos * num_neg)

@@ -31,7 +31,7 @@ from iwvi.evaluation.prediction import mean_latent_env
 from iwvi.objectives.penalty import transition_nll
 from iwvi.tasks.env import TaskFamilyEnv
 
-__all__ = ["PenaltyCheck", "planned_penalty_check"]
+__all__ = ["PenaltyCheck", "planned_penalty_check", "task_inputs"]
 
 PLACES = ("offline", "real", "simulated")
 """The three sets of pairs ``(s, a)`` a :class:`PenaltyCheck` scores."""
@@ -43,11 +43,13 @@ class PenaltyCheck:
     """The model's true NLL and û at each place of :data:`PLACES`, both minus h̃_min.
 
     ``nll[place]`` and ``u[place]`` are ``[M, N]`` (offline) or ``[M, T]`` (the policy's
-    steps); ``step_error`` is ``‖ŝ' − s'‖`` of each simulated step ``[M, T]``.
+    steps), scored at the pairs ``pairs[place]`` (``observation``, ``action``);
+    ``step_error`` is ``‖ŝ' − s'‖`` of each simulated step ``[M, T]``.
     """
 
     nll: dict[str, torch.Tensor]
     u: dict[str, torch.Tensor]
+    pairs: dict[str, TensorDictBase]
     step_error: torch.Tensor
     kappa: float
     h_min: float
@@ -83,8 +85,10 @@ class PenaltyCheck:
         return out
 
 
-def _task_inputs(state, action, loc, log_var) -> TensorDict:
-    """û's inputs for pairs ``[M, N, ·]`` of task ``m`` with ``z = μ_m``."""
+def task_inputs(
+    state: torch.Tensor, action: torch.Tensor, loc: torch.Tensor, log_var: torch.Tensor
+) -> TensorDict:
+    """û's (and ŵ's) inputs for pairs ``[M, N, ·]`` of task ``m`` with ``z = μ_m``."""
     z = loc.unsqueeze(1).expand(*state.shape[:-1], -1)
     var = log_var.unsqueeze(1).expand_as(z)
     fields = {"observation": state, "action": action, "z": z, "task_loc": z, "task_log_var": var}
@@ -156,7 +160,7 @@ def planned_penalty_check(
 
     def scored(pairs: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         nll = transition_nll(bamdp.model, pairs, loc)
-        inputs = _task_inputs(pairs["observation"], pairs["action"], loc, log_var)
+        inputs = task_inputs(pairs["observation"], pairs["action"], loc, log_var)
         return nll - h_min, penalty(inputs)[out_key].squeeze(-1) - h_min
 
     with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -181,14 +185,15 @@ def planned_penalty_check(
             auto_reset=False,
             break_when_any_done=False,
         )
-    nll, u = {}, {}
-    nll["offline"], u["offline"] = scored(data)
     real["action"] = family.clip_action(real["action"])
-    nll["real"], u["real"] = scored(real)
     state, action = sim["observation"], family.clip_action(sim["action"])
     params = task_params.unsqueeze(1).expand(*state.shape[:-1], -1)
     one_step = TensorDict(observation=state, action=action, batch_size=state.shape[:-1])
     one_step["next", "observation"] = family.dynamics(state, action, params)
-    nll["simulated"], u["simulated"] = scored(one_step)
+    places = dict(zip(PLACES, (data, real, one_step), strict=True))
+    nll, u = {}, {}
+    for place, pairs in places.items():
+        nll[place], u[place] = scored(pairs)
+    pairs = {place: td.select("observation", "action") for place, td in places.items()}
     step_error = (sim["next", "observation"] - one_step["next", "observation"]).norm(dim=-1)
-    return PenaltyCheck(nll, u, step_error, float(kappa), float(h_min), float(shift), gamma)
+    return PenaltyCheck(nll, u, pairs, step_error, float(kappa), float(h_min), float(shift), gamma)
