@@ -55,7 +55,13 @@ def run_pair(tmp_path_factory):
     dirs = {}
     for coef in (0.0, 100.0):
         run_dir = dirs[coef] = tmp_path_factory.mktemp(f"ratio{coef}") / "pendulum"
-        overrides = (*TINY_OVERRIDES, "sac.total_transitions=120", f"penalty.ratio_coef={coef}")
+        overrides = (
+            *TINY_OVERRIDES,
+            "sac.total_transitions=120",
+            "ratio.fit.max_epochs=60",  # a ŵ fitted far enough to exceed 1 where π goes
+            "ratio.fit.patience=60",
+            f"penalty.ratio_coef={coef}",
+        )
         run_recipe(compose_joint(f"run_dir={run_dir}", *overrides))
     return dirs
 
@@ -63,19 +69,24 @@ def run_pair(tmp_path_factory):
 def test_the_joint_planner_pays_the_charge_and_two_stage_does_not(run_pair):
     config, family, state = load_run(run_pair[100.0])
     context = RunContext(config, family)
+    assert state.ratio_fits == 2  # joint.iw_iterations=2, restored from the checkpoint
     paid = context.simulated_reward(state)
     assert isinstance(paid.penalty, RatioAugmentedPenalty)
     assert paid.penalty.scale == pytest.approx(100.0 / state.kappa)
-    state.ratio_weight = None  # as in the first (two-stage) iteration: no ŵ fitted yet
+    # a kept agent (the two-stage one holds no ŵ) is charged by the run's last ŵ as well
+    kept = state.with_agent({**state.agent_state(), "ratio_weight": None})
+    assert isinstance(context.simulated_reward(kept).penalty, RatioAugmentedPenalty)
+    state.ratio_fits = 0  # as in the first (two-stage) iteration: no ŵ fitted yet
     assert isinstance(context.simulated_reward(state).penalty, PenaltyModel)
 
 
-def test_the_charge_lowers_the_previous_policys_objective_in_the_new_model(run_pair):
+def test_both_sides_of_the_mm_test_pay_the_charge(run_pair):
     plain, charged = (
-        json.loads((run_pair[coef] / "results.json").read_text())["iterations"]["2"]["mm"]
+        json.loads((run_pair[coef] / "results.json").read_text())["iterations"]
         for coef in (0.0, 100.0)
     )
-    # the first iteration is the same run: J(π_old; old model) has no ŵ to charge
-    assert charged["objective_start"] == pytest.approx(plain["objective_start"], rel=1e-5)
-    # J(π_old; new model): the same refits, only the reward differs
-    assert charged["objective_previous"] < plain["objective_previous"] - 0.01
+    # the first iteration plans without ŵ: the same run
+    assert charged["1"]["eval"]["mean"] == pytest.approx(plain["1"]["eval"]["mean"], rel=1e-5)
+    # J(π_old; old model) and J(π_old; new model) both pay λ·max(log ŵ, 0) of the last ŵ
+    for key in ("objective_start", "objective_previous"):
+        assert charged["2"]["mm"][key] < plain["2"]["mm"][key] - 0.01

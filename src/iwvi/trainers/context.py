@@ -198,15 +198,16 @@ class RunContext:
     def simulated_reward(self, state: RunState, penalised: bool = True) -> SimulatedReward:
         """The planner's reward: κ̃·û (û reads the task's encoding or, with
         ``penalty.conditioning="belief"``, the online belief; shifted by h̃_min with
-        ``penalty.shift_by_h_min``), plus ``penalty.ratio_coef``·max(log ŵ, 0) once a ratio
-        has been fitted (:class:`~iwvi.models.conditioned.RatioAugmentedPenalty`), and the divergence rule
-        of ``config.penalty``."""
+        ``penalty.shift_by_h_min``), plus ``penalty.ratio_coef``·max(log ŵ, 0) of the run's
+        last ŵ once one has been fitted (:class:`~iwvi.models.conditioned.RatioAugmentedPenalty`;
+        every agent's J, a kept one's too, then pays it), and the divergence rule of
+        ``config.penalty``."""
         config = self.config.penalty
         penalty = state.penalty if penalised else None
         if penalty is not None and config.conditioning == "belief":
             keys = ["observation", "action", "z", ("belief", "loc"), ("belief", "log_var")]
             penalty = TensorDictModule(state.penalty.net, in_keys=keys, out_keys=penalty.out_keys)
-        if penalty is not None and config.ratio_coef > 0 and state.ratio_weight is not None:
+        if penalty is not None and config.ratio_coef > 0 and state.ratio_fits > 0:
             penalty = RatioAugmentedPenalty(penalty, state.ratio, config.ratio_coef / state.kappa)
         return SimulatedReward(
             penalty,

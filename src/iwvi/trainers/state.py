@@ -93,6 +93,9 @@ class RunState:
     """κ̃, the penalty coefficient (eq. 13)"""
     ratio_weight: torch.Tensor | None = None
     """ŵ on every offline transition ``[M, N]`` (written by every ratio fit)"""
+    ratio_fits: int = 0
+    """how many ratio fits the run has made (``ratio`` is the run's last fit, not part of
+    an agent: restoring a kept agent leaves it)"""
     policy_state: dict[str, Any] | None = None
     """the planned policy's networks (and what a warm start needs), written by planning"""
     results: dict[str, Any] = field(default_factory=lambda: {"iterations": {}, "phases": {}})
@@ -183,6 +186,7 @@ class RunState:
             "h_min": self.h_min,
             "kappa": self.kappa,
             "ratio_weight": self.ratio_weight,
+            "ratio_fits": self.ratio_fits,
             "policy_state": self.policy_state,
             "kept_agent": self.kept_agent,
             "last_iteration": self.last_iteration,
@@ -200,6 +204,8 @@ class RunState:
         self.prior = prior_from_state(state)
         self.h_min, self.kappa = state["h_min"], state["kappa"]
         self.ratio_weight = state["ratio_weight"]
+        # absent before penalty.ratio_coef: a run that holds a ŵ has fitted one
+        self.ratio_fits = state.get("ratio_fits", int(self.ratio_weight is not None))
         self.policy_state, self.results = state["policy_state"], state["results"]
         # absent from checkpoints written before the whole-iteration MM test
         self.kept_agent = state.get("kept_agent")

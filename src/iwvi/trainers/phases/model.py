@@ -123,5 +123,6 @@ class FitRatio(Phase):
         )
         record_fit(state, self.name, fitter.fit(pairs[nv:], pairs[:nv]))
         state.ratio_weight = ratio_on_offline(state)
+        state.ratio_fits += 1
         state.last_simulated = simulated
         return state
