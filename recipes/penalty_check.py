@@ -76,7 +76,7 @@ def check_run(run_dir: Path, seed: int = 0, ensemble: int = 5) -> dict[str, floa
         decoder = float(check.nll["offline"].mean()) + float(state.h_min)
         fit = ensemble_nll(members, state.data, state.task_loc).mean()
         scores["signals/ensemble_disagreement/offline_nll_vs_decoder"] = float(fit) - decoder
-    ratio = state.ratio if state.ratio_weight is not None else None
+    ratio = state.ratio if state.ratio_fits > 0 else None
     signals = error_signals(
         check, state.model, state.penalty, state.task_loc, state.task_log_var, members, ratio
     )

@@ -70,6 +70,10 @@ def test_the_joint_planner_pays_the_charge_and_two_stage_does_not(run_pair):
     config, family, state = load_run(run_pair[100.0])
     context = RunContext(config, family)
     assert state.ratio_fits == 2  # joint.iw_iterations=2, restored from the checkpoint
+    older = {k: v for k, v in state.state_dict().items() if k != "ratio_fits"}
+    state.ratio_fits = 0
+    state.load_state_dict(older)  # a checkpoint from before the field: counted from results
+    assert state.ratio_fits == 2
     paid = context.simulated_reward(state)
     assert isinstance(paid.penalty, RatioAugmentedPenalty)
     assert paid.penalty.scale == pytest.approx(100.0 / state.kappa)

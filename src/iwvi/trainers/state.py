@@ -204,9 +204,10 @@ class RunState:
         self.prior = prior_from_state(state)
         self.h_min, self.kappa = state["h_min"], state["kappa"]
         self.ratio_weight = state["ratio_weight"]
-        # absent before penalty.ratio_coef: a run that holds a ŵ has fitted one
-        self.ratio_fits = state.get("ratio_fits", int(self.ratio_weight is not None))
         self.policy_state, self.results = state["policy_state"], state["results"]
+        # absent before penalty.ratio_coef: count the ratio fits the results record
+        fits = sum(name.endswith("/ratio") for name in self.results.get("phases", {}))
+        self.ratio_fits = state.get("ratio_fits", fits)
         # absent from checkpoints written before the whole-iteration MM test
         self.kept_agent = state.get("kept_agent")
         self.last_iteration = state.get("last_iteration")
