@@ -49,10 +49,17 @@ COLUMNS = (
 SIGNAL_COLUMNS = ("spearman", "auroc", "rise")
 
 
-def check_run(run_dir: Path, seed: int = 0, ensemble: int = 5) -> dict[str, float]:
+def check_run(
+    run_dir: Path,
+    seed: int = 0,
+    ensemble: int = 5,
+    ensemble_steps: int = 3000,
+    ensemble_lr: float = 1e-3,
+) -> dict[str, float]:
     """:meth:`~iwvi.evaluation.PenaltyCheck.summary` of the agent ``run_dir`` ended with, and
-    :func:`~iwvi.evaluation.signal_summary` under ``signals/`` (``ensemble`` decoders; 0
-    leaves the ensemble out; ŵ only where the run fitted one)."""
+    :func:`~iwvi.evaluation.signal_summary` under ``signals/`` (``ensemble`` decoders, each
+    fitted for ``ensemble_steps`` minibatches at ``ensemble_lr``; 0 leaves the ensemble out;
+    ŵ only where the run fitted one)."""
     config, family, state = load_run(run_dir)
     context = RunContext(config, family)
     shift = float(state.h_min) if config.penalty.shift_by_h_min else 0.0
@@ -71,7 +78,13 @@ def check_run(run_dir: Path, seed: int = 0, ensemble: int = 5) -> dict[str, floa
     members, scores = None, {}
     if ensemble > 0:
         members = fit_decoder_ensemble(
-            state.model, state.data, state.task_loc, members=ensemble, seed=seed
+            state.model,
+            state.data,
+            state.task_loc,
+            members=ensemble,
+            steps=ensemble_steps,
+            lr=ensemble_lr,
+            seed=seed,
         )
         decoder = float(check.nll["offline"].mean()) + float(state.h_min)
         fit = ensemble_nll(members, state.data, state.task_loc).mean()
@@ -103,17 +116,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--ensemble", type=int, default=5, help="decoders refitted for the disagreement (0: none)"
     )
+    parser.add_argument("--ensemble-steps", type=int, default=3000, help="minibatches per member")
+    parser.add_argument("--ensemble-lr", type=float, default=1e-3, help="Adam step of the members")
     args = parser.parse_args(argv)
     if args.out is not None and args.out.exists():
         parser.error(f"--out {args.out} exists; name a new file")
     if args.ensemble < 0:
         parser.error(f"--ensemble {args.ensemble}; expected a count >= 0")
+    if args.ensemble_steps < 1 or args.ensemble_lr <= 0:
+        parser.error(
+            f"--ensemble-steps {args.ensemble_steps}, --ensemble-lr {args.ensemble_lr}; "
+            "expected a count >= 1 and a step > 0"
+        )
     torch.set_num_threads(1)  # small batched rollouts: one thread is the fast setting here
-    provenance = describe_start({"seed": args.seed, "ensemble": args.ensemble})
+    ensemble = {"ensemble": args.ensemble, "ensemble_steps": args.ensemble_steps}
+    provenance = describe_start({"seed": args.seed, **ensemble, "ensemble_lr": args.ensemble_lr})
     summaries = {}
     print("run".ljust(48) + "".join(label.rjust(9) for _, label in COLUMNS))
     for run_dir in args.runs:
-        summary = summaries[str(run_dir)] = check_run(run_dir, args.seed, args.ensemble)
+        summary = summaries[str(run_dir)] = check_run(
+            run_dir, args.seed, args.ensemble, args.ensemble_steps, args.ensemble_lr
+        )
         print(str(run_dir).ljust(48) + "".join(f"{summary[key]:9.2f}" for key, _ in COLUMNS))
         print("\n".join(signal_lines(summary)))
     if args.out is not None:

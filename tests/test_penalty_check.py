@@ -77,11 +77,14 @@ def test_a_belief_conditioned_penalty_is_refused_by_name(finished_run):
 
 def test_recipe_prints_each_run_and_never_overwrites(finished_run, tmp_path, capsys):
     out = tmp_path / "check.json"
-    penalty_check_main([str(finished_run), "--out", str(out), "--ensemble", "2"])
+    penalty_check_main(
+        [str(finished_run), "--out", str(out), "--ensemble", "2", "--ensemble-steps", "200"]
+    )
     record = json.loads(out.read_text())
     summary = record["runs"][str(finished_run)]
     config = record["provenance"]["config"]
-    assert record["provenance"]["commit"] and config == {"seed": 0, "ensemble": 2}
+    expected = {"seed": 0, "ensemble": 2, "ensemble_steps": 200, "ensemble_lr": 1e-3}
+    assert record["provenance"]["commit"] and config == expected
     printed = capsys.readouterr().out
     assert str(finished_run) in printed and "ensemble_disagreement" in printed
     assert {"kappa", "h_min", "simulated/nll_mean", "simulated/penalty_paid"} <= set(summary)
@@ -92,6 +95,7 @@ def test_recipe_prints_each_run_and_never_overwrites(finished_run, tmp_path, cap
     before = out.read_text()
     with pytest.raises(SystemExit):
         penalty_check_main([str(finished_run), "--out", str(out)])
-    with pytest.raises(SystemExit):
-        penalty_check_main([str(finished_run), "--ensemble", "-1"])
+    for bad in (["--ensemble", "-1"], ["--ensemble-steps", "0"], ["--ensemble-lr", "0"]):
+        with pytest.raises(SystemExit):
+            penalty_check_main([str(finished_run), *bad])
     assert out.read_text() == before
