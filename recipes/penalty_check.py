@@ -90,9 +90,7 @@ def check_run(
         fit = ensemble_nll(members, state.data, state.task_loc).mean()
         scores["signals/ensemble_disagreement/offline_nll_vs_decoder"] = float(fit) - decoder
     ratio = state.ratio if state.ratio_fits > 0 else None
-    signals = error_signals(
-        check, state.model, state.penalty, state.task_loc, state.task_log_var, members, ratio
-    )
+    signals = error_signals(check, state.model, state.task_loc, state.task_log_var, members, ratio)
     scores.update({f"signals/{k}": v for k, v in signal_summary(signals, check.nll).items()})
     return {"kappa": float(state.kappa), "h_min": float(state.h_min), **check.summary(), **scores}
 

@@ -81,7 +81,7 @@ def test_signals_at_each_place_and_their_scores(fitted):
     check = planned_penalty_check(
         bamdp, penalty, 0.01, -5.0, data["task_params"][:, 0], policy, data
     )
-    signals = error_signals(check, model, penalty, loc, log_var, members, ratio)
+    signals = error_signals(check, model, loc, log_var, members, ratio)
     assert set(signals) == {"u_hat", "decoder_sigma", "ensemble_disagreement", "log_ratio"}
     simulated = check.pairs["simulated"]
     assert signals["log_ratio"]["simulated"].shape == (4, family.horizon)
@@ -90,7 +90,7 @@ def test_signals_at_each_place_and_their_scores(fitted):
     )
     # û at the pairs is the check's own û (minus h̃_min there)
     torch.testing.assert_close(signals["u_hat"]["offline"] + 5.0, check.u["offline"])
-    assert set(error_signals(check, model, penalty, loc, log_var)) == {"u_hat", "decoder_sigma"}
+    assert set(error_signals(check, model, loc, log_var)) == {"u_hat", "decoder_sigma"}
 
 
 def test_the_true_error_is_the_perfect_signal_and_its_negation_the_worst():

@@ -130,7 +130,6 @@ def ensemble_nll(
 def error_signals(
     check: PenaltyCheck,
     model: BAMDPModel,
-    penalty: TensorDictModuleBase,
     task_loc: torch.Tensor,
     task_log_var: torch.Tensor,
     ensemble: list[GaussianDynamicsNet] | None = None,
@@ -138,18 +137,19 @@ def error_signals(
 ) -> dict[str, dict[str, torch.Tensor]]:
     """Each candidate signal at each place of ``check.pairs``: ``{signal: {place: [M, ·]}}``.
 
-    ``ensemble_disagreement`` needs ``ensemble`` and ``log_ratio`` needs ``ratio`` (ŵ,
-    reading û's task inputs); either left ``None`` is left out.
+    ``u_hat`` is the check's own û (``check.u`` plus h̃_min); ``ensemble_disagreement`` needs
+    ``ensemble`` and ``log_ratio`` needs ``ratio`` (ŵ, reading û's task inputs); either left
+    ``None`` is left out.
     """
     signals: dict[str, dict[str, torch.Tensor]] = {name: {} for name in SIGNALS}
     for place in PLACES:
         pairs = check.pairs[place]
-        inputs = task_inputs(pairs["observation"], pairs["action"], task_loc, task_log_var)
-        signals["u_hat"][place] = penalty(inputs)[penalty.out_keys[0]].squeeze(-1)
+        signals["u_hat"][place] = check.u[place] + check.h_min
         signals["decoder_sigma"][place] = decoder_sigma(model, pairs, task_loc)
         if ensemble is not None:
             signals["ensemble_disagreement"][place] = disagreement(ensemble, pairs, task_loc)
         if ratio is not None:
+            inputs = task_inputs(pairs["observation"], pairs["action"], task_loc, task_log_var)
             weight = ratio(inputs)[ratio.out_keys[0]].squeeze(-1)
             signals["log_ratio"][place] = weight.log()
     return {name: values for name, values in signals.items() if values}
