@@ -46,7 +46,9 @@ def parallel_jobs() -> int:
 
 @contextmanager
 def started(
-    cfg: DictConfig, check: Callable[[RunConfig], None] | None = None
+    cfg: DictConfig,
+    check: Callable[[RunConfig], None] | None = None,
+    lock_dir: Callable[[RunConfig], str] | None = None,
 ) -> Iterator[tuple[RunConfig, ThreadPlan]]:
     """The run's config and thread plan, inside the run directory's lock.
 
@@ -54,7 +56,8 @@ def started(
     (:func:`to_run_config`) and passes the recipe's own ``check`` and
     :func:`check_run_config` (unknown keys, device, budgets, data sizes), torch's threads
     are set from ``threads`` (:func:`plan_threads`; the job log says what was chosen), and
-    the run directory is locked for the run's life (:class:`RunLock`).
+    the run directory (or ``lock_dir(config)``, the directory a recipe writes to) is locked
+    for the run's life (:class:`RunLock`).
     """
     check_task_choice()  # a command that removed the task config must not run the pendulum
     config = to_run_config(cfg)
@@ -69,5 +72,6 @@ def started(
         os.environ.get("OMP_NUM_THREADS"),
         os.getpid(),
     )
-    with RunLock(ensure_writable_dir(config.run_dir)):
+    locked = config.run_dir if lock_dir is None else lock_dir(config)
+    with RunLock(ensure_writable_dir(locked)):
         yield config, plan

@@ -14,6 +14,15 @@ Example:
 
 from iwvi.config.fit import FIT_KEEP, VAMP_FIT, FitConfig
 from iwvi.config.model import AGGREGATIONS, ModelConfig
+from iwvi.config.peer import (
+    PEER_ALGOS,
+    PEER_CONTEXTS,
+    CQLSettings,
+    IQLSettings,
+    PeerConfig,
+    PeerRunConfig,
+    TD3BCSettings,
+)
 from iwvi.config.run import PRESETS, PolicyEvaluationRunConfig, RunConfig, eval_kwargs, task_family
 from iwvi.config.sac import WARM_START_MODES, SACConfig
 from iwvi.config.sections import (
@@ -36,24 +45,31 @@ __all__ = [
     "FIT_KEEP",
     "JOINT_STOPS",
     "MM_TESTS",
+    "PEER_ALGOS",
+    "PEER_CONTEXTS",
     "PRESETS",
     "VAMP_FIT",
     "WARM_START_MODES",
     "BeliefConfig",
     "BoundsConfig",
+    "CQLSettings",
     "DataConfig",
     "EvalConfig",
     "FitConfig",
+    "IQLSettings",
     "JointConfig",
     "LoggerConfig",
     "ModelConfig",
     "ObjectiveConfig",
+    "PeerConfig",
+    "PeerRunConfig",
     "PenaltyConfig",
     "PolicyEvaluationRunConfig",
     "PredictionConfig",
     "RatioConfig",
     "RunConfig",
     "SACConfig",
+    "TD3BCSettings",
     "eval_kwargs",
     "task_family",
 ]

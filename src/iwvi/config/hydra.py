@@ -1,8 +1,8 @@
 """The Hydra schema of the recipes and the typed config from Hydra's.
 
-Importing this module registers the structured configs ``run_schema`` (:class:`RunConfig`)
-and ``policy_evaluation_schema`` (:class:`PolicyEvaluationRunConfig`) that the recipes'
-YAML files start from.
+Importing this module registers the structured configs ``run_schema`` (:class:`RunConfig`),
+``policy_evaluation_schema`` (:class:`PolicyEvaluationRunConfig`) and ``peer_schema``
+(:class:`~iwvi.config.peer.PeerRunConfig`) that the recipes' YAML files start from.
 
 Example:
     >>> from omegaconf import OmegaConf
@@ -25,12 +25,14 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from iwvi.config.peer import PeerRunConfig
 from iwvi.config.run import PolicyEvaluationRunConfig, RunConfig
 
 __all__ = ["failing_section", "settings", "to_run_config"]
 
 ConfigStore.instance().store(name="run_schema", node=RunConfig)
 ConfigStore.instance().store(name="policy_evaluation_schema", node=PolicyEvaluationRunConfig)
+ConfigStore.instance().store(name="peer_schema", node=PeerRunConfig)
 
 
 def to_run_config(cfg: DictConfig) -> RunConfig:

@@ -20,6 +20,7 @@ __all__ = [
     "plot_encoding_vs_params",
     "plot_fit_curves",
     "plot_offline_log_ratio",
+    "plot_peer_curve",
     "plot_return_error",
     "plot_return_error_grid",
     "plot_trajectories",
@@ -241,4 +242,27 @@ def plot_fit_curves(curves: dict[str, dict[str, list[float]]], path: str | Path)
     for ax in list(axes.flat)[len(names) :]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_peer_curve(
+    history: Sequence[Mapping[str, float]],
+    path: str | Path,
+    title: str = "",
+    references: Mapping[str, float] | None = None,
+) -> Path:
+    """A peer's evaluated return (± 1 s.e.) against its gradient steps, with horizontal
+    ``references`` (e.g. the random policy and the run's joint return)."""
+    steps = [h["step"] for h in history]
+    mean = torch.tensor([h["mean"] for h in history])
+    stderr = torch.tensor([h["stderr"] for h in history])
+    fig, ax = plt.subplots(figsize=(4.5, 3.0))
+    ax.plot(steps, mean, marker="o", lw=1.2, label="peer (last is reported)")
+    ax.fill_between(steps, mean - stderr, mean + stderr, alpha=0.25)
+    for (name, value), style in zip((references or {}).items(), ("--", ":", "-."), strict=False):
+        ax.axhline(value, ls=style, color="grey", lw=1.0, label=name)
+    ax.set_xlabel("gradient steps")
+    ax.set_ylabel("discounted return (evaluation tasks)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
     return _save(fig, path)

@@ -17,7 +17,7 @@ from iwvi.trainers.context import (
     make_run_state,
 )
 from iwvi.trainers.fitting import EarlyStoppedFitter, FitConfig, FitResult
-from iwvi.trainers.loading import load_run
+from iwvi.trainers.loading import load_run, load_run_config
 from iwvi.trainers.model_fit import fit_vae
 from iwvi.trainers.prior_fit import VampPriorLoss, fit_belief_prior, fit_vamp_prior
 from iwvi.trainers.state import BeliefPrior, RunState
@@ -38,6 +38,7 @@ __all__ = [
     "fit_vae",
     "fit_vamp_prior",
     "load_run",
+    "load_run_config",
     "make_model",
     "make_penalty",
     "make_ratio",

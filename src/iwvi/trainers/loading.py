@@ -14,7 +14,25 @@ from iwvi.trainers.context import make_run_state
 from iwvi.trainers.run_dir import make_offline_data
 from iwvi.trainers.state import RunState
 
-__all__ = ["load_run"]
+__all__ = ["load_run", "load_run_config"]
+
+
+def load_run_config(run_dir: str | Path) -> RunConfig:
+    """The typed config of the run saved in ``run_dir/run_config.yaml`` (fields added since
+    it was saved take today's defaults).
+
+    Example:
+        >>> load_run_config("no/such/run")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: no/such/run: no run_config.yaml; expected a run directory of recipes/joint_opt.py
+    """
+    path = Path(run_dir) / "run_config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir}: no run_config.yaml; expected a run directory of recipes/joint_opt.py"
+        )
+    return to_run_config(OmegaConf.merge(OmegaConf.structured(RunConfig), OmegaConf.load(path)))
 
 
 def load_run(run_dir: str | Path) -> tuple[RunConfig, TaskFamily, RunState]:
@@ -37,8 +55,7 @@ def load_run(run_dir: str | Path) -> tuple[RunConfig, TaskFamily, RunState]:
             raise FileNotFoundError(
                 f"{run_dir}: no {name}; expected a run directory of recipes/joint_opt.py"
             )
-    saved = OmegaConf.load(run_dir / "run_config.yaml")
-    config = to_run_config(OmegaConf.merge(OmegaConf.structured(RunConfig), saved))
+    config = load_run_config(run_dir)
     if not config.data.path and not (run_dir / "offline_data").exists():
         raise FileNotFoundError(f"{run_dir}: no offline_data/ and no data.path in its config")
     family, data = make_offline_data(config, run_dir)
