@@ -91,6 +91,19 @@ PE_SHIFT ?=
 policy-eval: $(STAMP)
 	$(BIN)/python recipes/policy_evaluation.py -m preset=$(PRESET) seed=$(PE_SEEDS) $(if $(PE_SHIFT),shift=$(PE_SHIFT) 'hydra.sweep.subdir=$${name}/shift_$(PE_SHIFT)/$${task}/seed$${seed}',$(SWEEP_SUBDIR)) hydra/launcher=joblib hydra.launcher.n_jobs=2
 
+# Offline-RL peers beside iwvi (recipes/baselines.py, docs/concepts.md "Peers"): each algorithm
+# and context on each seed's own offline data (the main job's run dir; collected as the main job
+# would where it does not exist), two side by side. A finished peer returns at once on a rerun.
+# A context=belief peer of a run with no checkpoint fits the main job's plain model once in
+# <run_dir>/peers/model: the first sweep over a seed should hold one belief peer.
+PEER_TASKS ?= halfcheetah
+PEER_SEEDS ?= 0,1,2,3,4
+PEER_ALGOS ?= td3bc,iql,bc
+PEER_CONTEXTS ?= none
+.PHONY: peers
+peers: $(STAMP)
+	$(BIN)/python recipes/baselines.py -m preset=$(PRESET) task=$(PEER_TASKS) seed=$(PEER_SEEDS) algo=$(PEER_ALGOS) context=$(PEER_CONTEXTS) hydra/launcher=joblib hydra.launcher.n_jobs=2
+
 report: $(STAMP)
 	$(BIN)/python recipes/report.py $(ARGS)
 

@@ -41,6 +41,7 @@ nav:
       - iwvi.planning: reference/planning.md
       - iwvi.trainers: reference/trainers.md
       - iwvi.evaluation: reference/evaluation.md
+      - iwvi.peers: reference/peers.md
       - iwvi.config: reference/config.md
       - iwvi.utils: reference/utils.md
 

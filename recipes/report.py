@@ -9,7 +9,9 @@ last, paired on the same evaluation tasks) to ``results/<study>/<task>/joint_see
 ``<runs>/bounds[/paper]/<task>/seed<k>/bounds.json`` (the oracle, recipes/bounds.py) to
 ``results[/paper]/<task>/bounds_seed<k>.json`` (a study without its own uses ``results/<task>``'s);
 ``<runs>/policy_evaluation[/<study>]/pendulum/seed<k>`` (Sect. V-A) to
-``results/<study>/pendulum/policy_evaluation_seed<k>.json``. The runs in
+``results/<study>/pendulum/policy_evaluation_seed<k>.json``; each offline-RL peer of a run
+(``recipes/baselines.py``, ``<run_dir>/peers/<algo>-<context>/results.json``) to
+``results/<study>/<task>/peer-<algo>-<context>_seed<k>.json``, beside the run it pairs with. The runs in
 ``results/superseded/<task>/`` were made before the monotone MM loop; they are reported last.
 
 The tables are made from ``results/`` (runs recorded there earlier count even when their run
@@ -47,11 +49,13 @@ from reporting.joint_tables import (
 )
 from reporting.layout import REPO, oracle, recorded_runs, shift_regimes
 from reporting.numbers import fmt, mean_se, verdict
+from reporting.peer_tables import collect_peers, peer_studies
 from reporting.policy_tables import error_cut, policy_evaluation, policy_table
 
 __all__ = [
     "RETURN_ERROR_FIGURE",
     "collect",
+    "collect_peers",
     "commit_cell",
     "copy_figures",
     "error_cut",
@@ -64,6 +68,7 @@ __all__ = [
     "mean_se",
     "mm_cell",
     "oracle",
+    "peer_studies",
     "policy_evaluation",
     "policy_table",
     "recorded_runs",
@@ -103,7 +108,9 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"--runs {runs}: not a directory")
     for runs in args.runs:
         collect(runs, args.results)
+        collect_peers(runs, args.results, ["", "paper", *shift_regimes(runs / "joint")])
     lines = joint_studies(args.results)
+    lines += peer_studies(args.results)
     lines += policy_evaluation(args.results)
     recorded = tuple(shift_regimes(args.results))
     lines += copy_figures(args.runs, args.doc.parent / "figures", recorded)

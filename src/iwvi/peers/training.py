@@ -54,7 +54,8 @@ def train_peer(
 
     Returns:
         ``{"last": {...}, "history": [...], "gradient_steps": ..., "train_seconds": ...}``:
-        the last evaluation's summary (with per-task returns and its step) and every
+        the last evaluation's summary (with per-task returns, the tasks' parameters and its
+        step) and every
         evaluation's step, mean, standard error and elapsed seconds.
     """
     generator = torch.Generator(device=transitions.device).manual_seed(seed)
@@ -93,6 +94,7 @@ def train_peer(
             record = {"step": step, "mean": result.mean, "stderr": result.stderr}
             history.append({**record, "seconds": round(elapsed, 2)})
             last = {**result.summary(), "step": step}
+            last["task_params"] = result.task_params.tolist()
             bar.set_postfix(ret=f"{result.mean:.2f}")
             if log_scalar is not None:
                 log_scalar("peer/eval_return", result.mean, step)
