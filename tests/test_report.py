@@ -577,3 +577,52 @@ def test_the_tables_are_computed_from_the_per_task_returns(report, tmp_path):
         if line.startswith("| pendulum | 1 |")
     )
     assert "| −11.00 | **−9.00** | +2.00 |" in summary
+
+
+def _joint_run(two_stage, joint, random):
+    return {
+        "joint_return": sum(joint) / len(joint),
+        "joint_iteration": 2,
+        "bounds": {"random": {"mean": sum(random) / len(random), "per_task": random}},
+        "iterations": {
+            "1": {"kappa": 1e-4, "eval": {"per_task": two_stage}},
+            "2": {"kappa": 2e-4, "eval": {"per_task": joint}},
+        },
+        "total_seconds": 1800.0,
+    }
+
+
+def _peer(per_task, random, seconds=240.0, steps=20_000):
+    return {
+        "last": {"per_task": per_task, "step": steps},
+        "random": {"per_task": random},
+        "train_seconds": seconds,
+        "provenance": {"config": {"peer": {"gradient_steps": steps}}},
+    }
+
+
+def test_peers_are_collected_beside_their_run_and_paired_with_joint(report, tmp_path):
+    runs, random = tmp_path / "runs", [-20.0, -22.0, -24.0]
+    for seed, joint in ((0, [10.0, 12.0, 14.0]), (1, [0.0, 3.0, 0.0])):
+        run = runs / "joint" / "halfcheetah" / f"seed{seed}"
+        _write(run, _joint_run([0.0, 0.0, 0.0], joint, random))
+        peer = _peer([30.0, 32.0, 34.0] if seed == 0 else [0.0, 0.0, 0.0], random)
+        _write(run / "peers" / "td3bc-none", peer)
+    # a peer evaluated on other tasks (another random baseline) is listed but not paired
+    _write(
+        runs / "joint" / "halfcheetah" / "seed1" / "peers" / "iql-belief",
+        _peer([5.0] * 3, [0.0] * 3),
+    )
+    doc = tmp_path / "results.md"
+    report.main(["--runs", str(runs), "--results", str(tmp_path / "res"), "--doc", str(doc)])
+    assert (tmp_path / "res" / "default" / "halfcheetah" / "peer-td3bc-none_seed1.json").is_file()
+    lines = doc.read_text().splitlines()
+    row = next(line for line in lines if line.startswith("| `td3bc-none` | 2 |"))
+    # returns 32 and 0: 16 ± 16; joint − peer: seed 0 −20 (worse), seed 1 +1 ± 1 (tie)
+    assert (
+        "| 16.00 ± 16.00 | −9.50 ± 10.50 | 0 / 1 / 1 |" in row and "| 4.0 | 20,000 steps |" in row
+    )
+    seed0 = next(line for line in lines if line.startswith("| 0 | −22.00 |"))
+    assert "32.00 (−20.00 ± 0.00, joint worse)" in seed0
+    unpaired = next(line for line in lines if line.startswith("| `iql-belief` | 1 |"))
+    assert "| 5.00 | — | 0 / 0 / 0 |" in unpaired
