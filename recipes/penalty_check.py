@@ -62,16 +62,13 @@ def check_run(
     ŵ only where the run fitted one)."""
     config, family, state = load_run(run_dir)
     context = RunContext(config, family)
-    shift = float(state.h_min) if config.penalty.shift_by_h_min else 0.0
     check = planned_penalty_check(
         context.learned_bamdp(state),
-        state.penalty,
-        float(state.kappa),
+        context.simulated_reward(state),
         float(state.h_min),
         state.data["task_params"][:, 0],
         context.policy(state),
         state.data,
-        shift=shift,
         gamma=config.gamma,
         seed=seed,
     )

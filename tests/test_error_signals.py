@@ -7,7 +7,7 @@ import torch
 from torchrl.envs.utils import RandomPolicy
 
 from iwvi.data import collect_offline_dataset
-from iwvi.envs.bamdp import LearnedBAMDP
+from iwvi.envs.bamdp import LearnedBAMDP, SimulatedReward
 from iwvi.evaluation import (
     auroc,
     ensemble_nll,
@@ -78,9 +78,8 @@ def test_signals_at_each_place_and_their_scores(fitted):
     bamdp = LearnedBAMDP(family, model, loc, log_var, belief)
     policy = RandomPolicy(TaskFamilyEnv(family, batch_size=[4]).action_spec)
     penalty, ratio = PenaltyModel(2, 1, 1), DensityRatioModel(2, 1, 1)
-    check = planned_penalty_check(
-        bamdp, penalty, 0.01, -5.0, data["task_params"][:, 0], policy, data
-    )
+    reward = SimulatedReward(penalty, coef=0.01)
+    check = planned_penalty_check(bamdp, reward, -5.0, data["task_params"][:, 0], policy, data)
     signals = error_signals(check, model, loc, log_var, members, ratio)
     assert set(signals) == {"u_hat", "decoder_sigma", "ensemble_disagreement", "log_ratio"}
     simulated = check.pairs["simulated"]

@@ -37,8 +37,9 @@ def test_check_scores_the_true_error_of_each_place(finished_run):
     config, family, state = load_run(finished_run)
     context = RunContext(config, family)
     bamdp, params = context.learned_bamdp(state), state.data["task_params"][:, 0]
+    reward = context.simulated_reward(state)
     check = planned_penalty_check(
-        bamdp, state.penalty, state.kappa, state.h_min, params, context.policy(state), state.data
+        bamdp, reward, state.h_min, params, context.policy(state), state.data
     )
     # offline: exactly the decoder's NLL of the data at z = μ_m, minus h̃_min
     expected = transition_nll(state.model, state.data, state.task_loc) - state.h_min
@@ -54,7 +55,7 @@ def test_check_scores_the_true_error_of_each_place(finished_run):
     assert summary["simulated/penalty_paid"] == pytest.approx(paid, rel=1e-5)
     # the same seed gives the same check
     again = planned_penalty_check(
-        bamdp, state.penalty, state.kappa, state.h_min, params, context.policy(state), state.data
+        bamdp, reward, state.h_min, params, context.policy(state), state.data
     )
     torch.testing.assert_close(again.nll["simulated"], check.nll["simulated"])
 
@@ -66,8 +67,7 @@ def test_a_belief_conditioned_penalty_is_refused_by_name(finished_run):
     with pytest.raises(ValueError, match="belief"):
         planned_penalty_check(
             context.learned_bamdp(state),
-            state.penalty,
-            state.kappa,
+            context.simulated_reward(state),
             state.h_min,
             state.data["task_params"][:, 0],
             context.policy(state),

@@ -5,10 +5,15 @@ import json
 import pytest
 import torch
 from tensordict import TensorDict
+from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
 from conftest import TINY_OVERRIDES, compose_joint
 from iwvi.config import PenaltyConfig
-from iwvi.models.conditioned import DensityRatioModel, PenaltyModel, RatioAugmentedPenalty
+from iwvi.envs import BeliefTransform, SimulatedReward
+from iwvi.evaluation import planned_penalty_check
+from iwvi.evaluation.prediction import mean_latent_env
+from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
+from iwvi.tasks import TaskFamilyEnv
 from iwvi.trainers import RunContext, load_run
 from joint_opt import run as run_recipe
 
@@ -24,22 +29,23 @@ def task_pairs(batch: int = 64) -> TensorDict:
     return TensorDict(values, batch_size=[batch])
 
 
-def test_the_charge_is_scaled_clamped_log_ratio_and_leaves_no_other_key():
+def test_the_charge_is_its_own_term_scaled_clamped_log_ratio():
     u, w = PenaltyModel(2, 1, 1), DensityRatioModel(2, 1, 1)
     with torch.no_grad():
         w.net.body[-1].bias.fill_(0.5413)  # softplus(0.5413) = 1: ŵ on both sides of 1
     td = task_pairs()
-    out = RatioAugmentedPenalty(u, w, scale=3.0)(td.clone())
+    paid = SimulatedReward(u, coef=0.2, shift=0.5, ratio=w, ratio_coef=3.0)
+    terms = paid.terms(td)
     log_w = w(td.clone())["ratio"].log()
     assert (log_w > 0).any() and (log_w < 0).any()  # both sides of the clamp are exercised
-    expected = u(td.clone())["penalty"] + 3.0 * log_w.clamp_min(0)
-    torch.testing.assert_close(out["penalty"], expected)
-    assert "ratio" not in out.keys()
-    torch.testing.assert_close(
-        RatioAugmentedPenalty(u, w, scale=0.0)(td.clone())["penalty"], u(td.clone())["penalty"]
-    )
-    with pytest.raises(ValueError, match="scale"):
-        RatioAugmentedPenalty(u, w, scale=-1.0)
+    torch.testing.assert_close(terms["charge"], 3.0 * log_w.clamp_min(0))
+    torch.testing.assert_close(terms["penalty"], 0.2 * (u(td.clone())["penalty"] - 0.5))
+    torch.testing.assert_close(paid.cost(td), terms["penalty"] + terms["charge"])
+    assert set(td.keys()) == set(KEYS)  # the modules wrote nothing into the steps
+    uncharged = SimulatedReward(u, coef=0.2, shift=0.5, ratio=w, ratio_coef=0.0)
+    assert not uncharged.charged and bool((uncharged.terms(td)["charge"] == 0).all())
+    with pytest.raises(ValueError, match="ratio_coef"):
+        SimulatedReward(u, coef=0.2, ratio=w, ratio_coef=-1.0)
 
 
 def test_bad_ratio_coef_is_refused_by_name():
@@ -75,13 +81,14 @@ def test_the_joint_planner_pays_the_charge_and_two_stage_does_not(run_pair):
     state.load_state_dict(older)  # a checkpoint from before the field: counted from results
     assert state.ratio_fits == 2
     paid = context.simulated_reward(state)
-    assert isinstance(paid.penalty, RatioAugmentedPenalty)
-    assert paid.penalty.scale == pytest.approx(100.0 / state.kappa)
+    assert paid.charged and paid.ratio is state.ratio and paid.ratio_coef == 100.0
+    assert paid.penalty is state.penalty and paid.coef == state.kappa
     # a kept agent (the two-stage one holds no ŵ) is charged by the run's last ŵ as well
     kept = state.with_agent({**state.agent_state(), "ratio_weight": None})
-    assert isinstance(context.simulated_reward(kept).penalty, RatioAugmentedPenalty)
+    assert context.simulated_reward(kept).charged
+    assert not context.simulated_reward(state, penalised=False).penalised
     state.ratio_fits = 0  # as in the first (two-stage) iteration: no ŵ fitted yet
-    assert isinstance(context.simulated_reward(state).penalty, PenaltyModel)
+    assert not context.simulated_reward(state).charged
 
 
 def test_both_sides_of_the_mm_test_pay_the_charge(run_pair):
@@ -94,3 +101,43 @@ def test_both_sides_of_the_mm_test_pay_the_charge(run_pair):
     # J(π_old; old model) and J(π_old; new model) both pay λ·max(log ŵ, 0) of the last ŵ
     for key in ("objective_start", "objective_previous"):
         assert charged["2"]["mm"][key] < plain["2"]["mm"][key] - 0.01
+
+
+def test_the_penalty_checks_paid_penalty_is_what_the_planners_env_charged(run_pair):
+    """With the ratio charge on: the check's per-step payment equals the known reward minus
+    the reward the planner's own simulation env paid at the same steps."""
+    config, family, state = load_run(run_pair[100.0])
+    context = RunContext(config, family)
+    reward = context.simulated_reward(state)
+    bamdp, policy = context.learned_bamdp(state), context.policy(state)
+    params = state.data["task_params"][:, 0]
+    check = planned_penalty_check(bamdp, reward, state.h_min, params, policy, state.data, seed=3)
+    assert float(check.charge.sum()) > 0  # the charge was paid somewhere
+    # the same rollout, in an env that pays the planner's reward
+    env = mean_latent_env(bamdp, 1, reward=reward)
+    with torch.random.fork_rng(devices=[]), set_exploration_type(ExplorationType.DETERMINISTIC):
+        torch.manual_seed(3)
+        real = TransformedEnv(
+            TaskFamilyEnv(family, batch_size=[bamdp.num_tasks], params=params),
+            BeliefTransform(bamdp.belief),
+        )
+        real.set_seed(3)
+        env.set_seed(3)
+        start = real.reset()
+        sim_start = env.reset()
+        sim_start["observation"] = start["observation"].clone()
+        sim = env.rollout(
+            family.horizon,
+            policy,
+            tensordict=sim_start,
+            auto_reset=False,
+            break_when_any_done=False,
+        )
+    action = family.clip_action(sim["action"])
+    known = family.transition_reward(sim["observation"], action, sim["next", "observation"])
+    charged = known - sim["next", "reward"].squeeze(-1)
+    kept = ~sim["next", "terminated"].squeeze(-1)  # diverged steps pay the divergence rule
+    torch.testing.assert_close(charged[kept], check.paid[kept], rtol=1e-4, atol=1e-4)
+    discount = config.gamma ** torch.arange(family.horizon, dtype=torch.float32)
+    paid = float((check.paid * discount).sum(-1).mean())
+    assert check.summary()["simulated/penalty_paid"] == pytest.approx(paid, rel=1e-5)

@@ -97,6 +97,23 @@ def test_policy_evaluation_program_has_no_planning():
     ]
 
 
+def test_building_a_belief_fits_nothing_and_each_model_fit_of_policy_evaluation_fits_beta0(
+    tmp_path,
+):
+    config = tiny_config(outer=2)
+    trainer = make_trainer(config, tmp_path, programs.policy_evaluation)
+    with pytest.raises(RuntimeError, match="no β⁰ has been fitted yet"):
+        trainer.context.belief(trainer.state)
+    fits = [p for p in programs.policy_evaluation(config) if p.name.endswith("vae")]
+    assert fits and all(p.fit_prior for p in fits)
+    assert not any(getattr(p, "fit_prior", False) for p in programs.joint(config))
+    bounds, first_fit = trainer.phases[:2]
+    state = first_fit.run(bounds.run(trainer.state, trainer.context), trainer.context)
+    mean = state.task_loc.mean(0)
+    torch.testing.assert_close(state.prior.loc, mean)  # the aggregate posterior's mean
+    assert trainer.context.belief(state).prior_loc.shape == mean.shape
+
+
 def test_phases_can_be_composed_by_hand(tmp_path):
     """A user's own phase list: two plain fits with a custom phase between them."""
     from dataclasses import dataclass

@@ -1,12 +1,14 @@
 """The learned BAMDP's pieces, in one object: what every simulation of it shares (the task
 family, the fitted model, the tasks' encodings, the online belief, the state bound), and
-what the planner's reward adds to it (the penalty and the divergence rule)."""
+what the planner's reward adds to it (the penalty, the ratio charge and the divergence
+rule)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from iwvi.models.bamdp import BAMDPModel
@@ -64,14 +66,28 @@ class LearnedBAMDP:
 
 @dataclass(frozen=True)
 class SimulatedReward:
-    """What the planner's simulation pays besides the family's known reward: the penalty
-    ``coef × (penalty − shift)`` of a module writing ``key`` ``[B, 1]`` (``None``: none),
-    and the divergence rule's reward (``mode="set"``: a diverging step pays
+    """What the planner's simulation pays besides the family's known reward: the one owner of
+    every simulated step's payment (planning, the MM test's J, the penalty check).
+
+    A step pays :meth:`cost`: the penalty ``coef · (penalty − shift)`` of a module writing
+    ``key`` ``[B, 1]`` (û, with ``coef`` = κ̃; ``None``: none) plus the ratio charge
+    ``ratio_coef · max(log ŵ, 0)`` of a module writing ``ratio_key`` (ŵ; ``None``: none). A
+    diverging step pays the divergence rule's reward instead (``mode="set"``: its
     ``divergence_reward``; ``"add"``: its reward plus it, the authors' code).
 
     Example:
         >>> SimulatedReward(coef=1e-3).penalised
         False
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import TensorDictModule
+        >>> u = TensorDictModule(lambda s: s.abs(), ["observation"], ["penalty"])
+        >>> w = TensorDictModule(lambda s: s.exp(), ["observation"], ["ratio"])
+        >>> paid = SimulatedReward(u, coef=2.0, shift=1.0, ratio=w, ratio_coef=0.5)
+        >>> td = TensorDict(observation=torch.tensor([[3.0], [-2.0]]), batch_size=[2])
+        >>> paid.terms(td)["penalty"].flatten().tolist(), paid.terms(td)["charge"].flatten().tolist()
+        ([4.0, 2.0], [1.5, 0.0])
+        >>> paid.cost(td).flatten().tolist()
+        [5.5, 2.0]
     """
 
     penalty: TensorDictModuleBase | None = None
@@ -80,14 +96,43 @@ class SimulatedReward:
     key: str = "penalty"
     divergence_reward: float = -200.0
     divergence_mode: str = "set"
+    ratio: TensorDictModuleBase | None = None
+    ratio_coef: float = 0.0
+    ratio_key: str = "ratio"
 
     def __post_init__(self) -> None:
         if self.divergence_mode not in DIVERGENCE_MODES:
             raise ValueError(
                 f"divergence_mode={self.divergence_mode!r}; expected one of {DIVERGENCE_MODES}"
             )
+        if self.ratio_coef < 0:
+            raise ValueError(f"ratio_coef={self.ratio_coef}; expected >= 0")
+
+    @property
+    def charged(self) -> bool:
+        """Whether the ratio charge is paid."""
+        return self.ratio is not None and self.ratio_coef != 0.0
 
     @property
     def penalised(self) -> bool:
-        """Whether a penalty is paid at all."""
-        return self.penalty is not None and self.coef != 0.0
+        """Whether a step pays anything beyond its known reward (penalty or charge)."""
+        return (self.penalty is not None and self.coef != 0.0) or self.charged
+
+    def terms(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The two parts of :meth:`cost` at the steps of ``tensordict`` (``[..., 1]`` each):
+        ``penalty`` = coef · (û − shift) and ``charge`` = ratio_coef · max(log ŵ, 0); the
+        modules read their own keys and write nothing into ``tensordict``."""
+        zero = torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
+        out = {"penalty": zero, "charge": zero}
+        if self.penalty is not None and self.coef != 0.0:
+            value = self.penalty(tensordict.select(*self.penalty.in_keys)).get(self.key)
+            out["penalty"] = self.coef * (value - self.shift)
+        if self.charged:
+            weight = self.ratio(tensordict.select(*self.ratio.in_keys)).get(self.ratio_key)
+            out["charge"] = self.ratio_coef * weight.log().clamp_min(0)
+        return out
+
+    def cost(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """What a (non-diverging) simulated step pays: penalty plus charge, ``[..., 1]``."""
+        terms = self.terms(tensordict)
+        return terms["penalty"] + terms["charge"]

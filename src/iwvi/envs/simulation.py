@@ -180,10 +180,7 @@ class SimulationBAMDPEnv(EnvBase):
         reward = fam.transition_reward(state, action, next_state).unsqueeze(-1)
         paid = self.reward
         if paid.penalised:
-            penalty = paid.penalty(tensordict.copy().set("action", action)).get(paid.key)
-            if paid.shift != 0.0:
-                penalty = penalty - paid.shift
-            reward = reward - paid.coef * penalty
+            reward = reward - paid.cost(tensordict.copy().set("action", action))
         belief = self.belief.update(tensordict["belief"], state, action, next_state)
         step_count = tensordict["step_count"] + 1
         truncated = step_count >= fam.horizon

@@ -24,7 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
-from iwvi.envs.bamdp import LearnedBAMDP
+from iwvi.envs.bamdp import LearnedBAMDP, SimulatedReward
 from iwvi.envs.belief_transform import BeliefTransform
 from iwvi.evaluation.metrics import spearman
 from iwvi.evaluation.prediction import mean_latent_env
@@ -44,13 +44,17 @@ class PenaltyCheck:
 
     ``nll[place]`` and ``u[place]`` are ``[M, N]`` (offline) or ``[M, T]`` (the policy's
     steps), scored at the pairs ``pairs[place]`` (``observation``, ``action``);
-    ``step_error`` is ``‖ŝ' − s'‖`` of each simulated step ``[M, T]``.
+    ``step_error`` is ``‖ŝ' − s'‖`` of each simulated step ``[M, T]``; ``paid`` and
+    ``charge`` are what the planner's reward (:class:`~iwvi.envs.SimulatedReward`) charged
+    each simulated step ``[M, T]``: its whole cost, and the ratio charge within it.
     """
 
     nll: dict[str, torch.Tensor]
     u: dict[str, torch.Tensor]
     pairs: dict[str, TensorDictBase]
     step_error: torch.Tensor
+    paid: torch.Tensor
+    charge: torch.Tensor
     kappa: float
     h_min: float
     shift: float
@@ -64,8 +68,9 @@ class PenaltyCheck:
         """JSON-ready: per place the mean and median of NLL − h̃_min and û − h̃_min, their
         Spearman ρ and the share of pairs whose NLL is above the offline data's 99th
         percentile; the simulated steps' mean one-step error; and, over the simulated
-        trajectories (discounted, mean over tasks), the penalty the planner pays,
-        κ̃·(û − shift), against the one it would pay were û the true NLL, κ̃·(NLL − shift)."""
+        trajectories (discounted, mean over tasks), the penalty the planner pays (its reward's
+        whole cost there: κ̃·(û − shift) and any ratio charge), against the one it would pay
+        were û the true NLL, κ̃·(NLL − shift) plus the same charge."""
         out: dict[str, float] = {}
         top = torch.quantile(self.nll["offline"].flatten().float(), 0.99)
         for place in PLACES:
@@ -78,10 +83,11 @@ class PenaltyCheck:
             out[f"{place}/share_above_offline_p99"] = float((nll > top).float().mean())
         out["simulated/step_error_mean"] = float(self.step_error.mean())
         offset = self.h_min - self.shift  # the tensors hold values minus h̃_min
-        out["simulated/penalty_paid"] = self.kappa * self._discounted(self.u["simulated"] + offset)
+        out["simulated/penalty_paid"] = self._discounted(self.paid)
+        out["simulated/ratio_charge_paid"] = self._discounted(self.charge)
         out["simulated/penalty_at_true_nll"] = self.kappa * self._discounted(
             self.nll["simulated"] + offset
-        )
+        ) + self._discounted(self.charge)
         return out
 
 
@@ -98,13 +104,11 @@ def task_inputs(
 @torch.no_grad()
 def planned_penalty_check(
     bamdp: LearnedBAMDP,
-    penalty: TensorDictModuleBase,
-    kappa: float,
+    reward: SimulatedReward,
     h_min: float,
     task_params: torch.Tensor,
     policy: TensorDictModuleBase,
     data: TensorDictBase,
-    shift: float = 0.0,
     gamma: float = 0.99,
     seed: int = 0,
 ) -> PenaltyCheck:
@@ -113,16 +117,16 @@ def planned_penalty_check(
     Args:
         bamdp: the learned BAMDP the policy was planned in (its ``task_loc`` are the offline
             tasks' encodings, one per task of ``data``).
-        penalty: û, reading ``observation``, ``action``, ``z``, ``task_loc``,
-            ``task_log_var`` (``penalty.conditioning="task"``) and writing one value.
-        kappa: κ̃ of the run.
+        reward: the planner's reward (:meth:`~iwvi.trainers.RunContext.simulated_reward`):
+            its û (``reward.penalty``, reading ``observation``, ``action``, ``z``,
+            ``task_loc``, ``task_log_var``: ``penalty.conditioning="task"``) is scored
+            against the true NLL, its κ̃ and shift give the penalty at the true NLL, and
+            its cost at each simulated step is the penalty paid.
         h_min: h̃_min of the run; every NLL and û is reported minus it.
         task_params: the tasks' true parameters ``[M, param_dim]`` (an analysis: the learner
             never reads them).
         policy: the planned, belief-conditioned policy (run deterministic).
         data: the offline dataset ``[M, N]``.
-        shift: what the planner's reward subtracts from û (h̃_min with
-            ``penalty.shift_by_h_min``, else 0).
         gamma: discount of the penalty sums.
         seed: seeds both envs.
 
@@ -138,12 +142,15 @@ def planned_penalty_check(
         >>> belief = GridBelief(model.decoder, torch.zeros(1), torch.zeros(1))
         >>> bamdp = LearnedBAMDP(family, model, torch.zeros(3, 1), torch.zeros(3, 1), belief)
         >>> policy = RandomPolicy(TaskFamilyEnv(family, batch_size=[3]).action_spec)
-        >>> check = planned_penalty_check(bamdp, PenaltyModel(2, 1, 1), 0.01, -5.0,
-        ...     data["task_params"][:, 0], policy, data)
+        >>> reward = SimulatedReward(PenaltyModel(2, 1, 1), coef=0.01)
+        >>> check = planned_penalty_check(bamdp, reward, -5.0, data["task_params"][:, 0],
+        ...     policy, data)
         >>> check.nll["simulated"].shape, round(check.summary()["offline/spearman"], 1) <= 1.0
         (torch.Size([3, 200]), True)
     """
-    family, num_tasks = bamdp.family, bamdp.num_tasks
+    family, num_tasks, penalty = bamdp.family, bamdp.num_tasks, reward.penalty
+    if penalty is None:
+        raise ValueError("reward has no penalty û to check; pass the planner's penalised reward")
     unread = set(penalty.in_keys) - _TASK_INPUTS
     if unread:
         raise ValueError(
@@ -196,4 +203,18 @@ def planned_penalty_check(
         nll[place], u[place] = scored(pairs)
     pairs = {place: td.select("observation", "action") for place, td in places.items()}
     step_error = (sim["next", "observation"] - one_step["next", "observation"]).norm(dim=-1)
-    return PenaltyCheck(nll, u, pairs, step_error, float(kappa), float(h_min), float(shift), gamma)
+    steps = sim.exclude("next").set("action", action)
+    terms = reward.terms(steps)
+    paid, charge = (terms["penalty"] + terms["charge"]).squeeze(-1), terms["charge"].squeeze(-1)
+    return PenaltyCheck(
+        nll,
+        u,
+        pairs,
+        step_error,
+        paid,
+        charge,
+        float(reward.coef),
+        float(h_min),
+        float(reward.shift),
+        gamma,
+    )

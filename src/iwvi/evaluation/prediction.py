@@ -15,7 +15,7 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 
-from iwvi.envs.bamdp import LearnedBAMDP
+from iwvi.envs.bamdp import LearnedBAMDP, SimulatedReward
 from iwvi.envs.belief_transform import BeliefTransform
 from iwvi.envs.simulation import SimulationBAMDPEnv
 from iwvi.evaluation.real import discounted_returns
@@ -71,9 +71,12 @@ def _rollout_from(env, policy, initial_state: torch.Tensor, steps: int):
     return states, env.family.transition_reward(states[:, :-1], action, states[:, 1:])
 
 
-def mean_latent_env(bamdp: LearnedBAMDP, samples: int) -> SimulationBAMDPEnv:
+def mean_latent_env(
+    bamdp: LearnedBAMDP, samples: int, reward: SimulatedReward | None = None
+) -> SimulationBAMDPEnv:
     """The simulation MDP of each task with ``z = μ_m``, ``samples`` sub-envs per task
-    (task-major: sub-env ``m · samples + k`` runs task ``m``).
+    (task-major: sub-env ``m · samples + k`` runs task ``m``), paying ``reward`` (``None``:
+    the known reward and the divergence rule only).
 
     Example:
         >>> from iwvi.models import BAMDPModel
@@ -89,6 +92,7 @@ def mean_latent_env(bamdp: LearnedBAMDP, samples: int) -> SimulationBAMDPEnv:
     return SimulationBAMDPEnv(
         bamdp,
         batch_size=[num_tasks * samples],
+        reward=reward,
         sample_z=False,
         task_assignment=torch.arange(num_tasks, device=device).repeat_interleave(samples),
         device=device,

@@ -5,13 +5,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.nn import TensorDictModule
 from torch import nn
 
 from iwvi.models.nets import Affine, mlp
 
-__all__ = ["ConditionedMLP", "DensityRatioModel", "PenaltyModel", "RatioAugmentedPenalty"]
+__all__ = ["ConditionedMLP", "DensityRatioModel", "PenaltyModel"]
 
 
 class ConditionedMLP(nn.Module):
@@ -142,38 +141,3 @@ class DensityRatioModel(TensorDictModule):
     @property
     def net(self) -> ConditionedMLP:
         return self.module
-
-
-class RatioAugmentedPenalty(TensorDictModuleBase):
-    """``û + scale · max(log ŵ, 0)``: the penalty û plus a charge wherever ŵ rates the
-    simulated policy's occupancy above the offline data's (docs/concepts.md, "The penalty";
-    an addition to the paper, docs/deviations.md).
-
-    Reads what ``penalty`` and ``ratio`` read and writes ``penalty``'s out key; neither
-    module's own output is left in the tensordict.
-
-    Example:
-        >>> from tensordict import TensorDict
-        >>> u, w = PenaltyModel(2, 1, 1), DensityRatioModel(2, 1, 1)
-        >>> td = TensorDict({k: torch.zeros(4, d) for k, d in
-        ...     zip(("observation", "action", "z", "task_loc", "task_log_var"), (2, 1, 1, 1, 1))},
-        ...     batch_size=[4])
-        >>> charge = RatioAugmentedPenalty(u, w, scale=2.0)(td.clone())["penalty"] - u(td)["penalty"]
-        >>> bool(torch.allclose(charge, 2.0 * w(td)["ratio"].log().clamp_min(0)))
-        True
-    """
-
-    def __init__(
-        self, penalty: TensorDictModuleBase, ratio: TensorDictModuleBase, scale: float
-    ) -> None:
-        super().__init__()
-        if scale < 0:
-            raise ValueError(f"scale={scale}; expected >= 0")
-        self.penalty, self.ratio, self.scale = penalty, ratio, float(scale)
-        self.in_keys = list(dict.fromkeys([*penalty.in_keys, *ratio.in_keys]))
-        self.out_keys = list(penalty.out_keys)
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        value = self.penalty(tensordict.select(*self.penalty.in_keys)).get(self.out_keys[0])
-        weight = self.ratio(tensordict.select(*self.ratio.in_keys)).get(self.ratio.out_keys[0])
-        return tensordict.set(self.out_keys[0], value + self.scale * weight.log().clamp_min(0))

@@ -22,13 +22,12 @@ from iwvi.data.validate import validate_dataset
 from iwvi.envs import LearnedBAMDP, SimulatedReward, SimulationBAMDPEnv, offline_state_bound
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.belief import BeliefUpdater
-from iwvi.models.conditioned import DensityRatioModel, PenaltyModel, RatioAugmentedPenalty
+from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
 from iwvi.planning import ObjectiveEstimator, Planner, SACPlanner, stratified_tasks
 from iwvi.planning.bookkeeping import load_actor
 from iwvi.planning.modules import make_sac_modules
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.builders import make_belief
-from iwvi.trainers.prior_fit import fit_belief_prior
 from iwvi.trainers.state import RunState
 from iwvi.utils.logging import SafeLogger
 from iwvi.utils.threads import ThreadPlan
@@ -160,19 +159,14 @@ class RunContext:
         if self.logger is not None:
             self.logger.log_scalar(name, float(value), step=step)
 
-    def default_belief(self, state: RunState):
-        """The belief of ``config.belief`` over the current decoder and β⁰ (fitted to the
-        current encodings when no phase has fitted it yet)."""
+    def default_belief(self, state: RunState) -> BeliefUpdater:
+        """The belief of ``config.belief`` over the current decoder and β⁰ (building it fits
+        nothing: β⁰ comes from the phase that fitted it)."""
         prior = state.prior
-        if prior is None:  # before the first penalty phase (policy evaluation has none)
-            prior, _ = fit_belief_prior(
-                state.model,
-                state.data,
-                state.task_loc,
-                state.task_log_var,
-                self.config.belief,
-                state.num_validation,
-                self.config.seed,
+        if prior is None:
+            raise RuntimeError(
+                "no β⁰ has been fitted yet: a belief needs a penalty-and-prior phase (or a "
+                "model fit with fit_prior=True) first"
             )
         return make_belief(
             self.config.belief,
@@ -183,38 +177,40 @@ class RunContext:
             prior.mixture,
         )
 
-    def learned_bamdp(self, state: RunState) -> LearnedBAMDP:
+    def learned_bamdp(self, state: RunState, belief: BeliefUpdater | None = None) -> LearnedBAMDP:
         """The learned BAMDP of the run so far: the family, the model, the tasks' encodings,
-        the belief of ``config.belief`` and the offline state bound."""
+        the belief (``belief``, or the one :attr:`belief` builds) and the offline state bound."""
         return LearnedBAMDP(
             self.family,
             state.model,
             state.task_loc,
             state.task_log_var,
-            self.belief(state),
+            self.belief(state) if belief is None else belief,
             state.state_bound,
         )
 
     def simulated_reward(self, state: RunState, penalised: bool = True) -> SimulatedReward:
-        """The planner's reward: κ̃·û (û reads the task's encoding or, with
-        ``penalty.conditioning="belief"``, the online belief; shifted by h̃_min with
-        ``penalty.shift_by_h_min``), plus ``penalty.ratio_coef``·max(log ŵ, 0) of the run's
-        last ŵ once one has been fitted (:class:`~iwvi.models.conditioned.RatioAugmentedPenalty`;
-        every agent's J, a kept one's too, then pays it), and the divergence rule of
-        ``config.penalty``."""
+        """The planner's reward, the one owner of what a simulated step pays: κ̃·û (û reads
+        the task's encoding or, with ``penalty.conditioning="belief"``, the online belief;
+        shifted by h̃_min with ``penalty.shift_by_h_min``), plus ``penalty.ratio_coef`` ·
+        max(log ŵ, 0) of the run's last ŵ once one has been fitted (every agent's J, a kept
+        one's too, then pays it), and the divergence rule of ``config.penalty``.
+        ``penalised=False``: neither penalty nor charge (the divergence rule stays)."""
         config = self.config.penalty
         penalty = state.penalty if penalised else None
         if penalty is not None and config.conditioning == "belief":
             keys = ["observation", "action", "z", ("belief", "loc"), ("belief", "log_var")]
             penalty = TensorDictModule(state.penalty.net, in_keys=keys, out_keys=penalty.out_keys)
-        if penalty is not None and config.ratio_coef > 0 and state.ratio_fits > 0:
-            penalty = RatioAugmentedPenalty(penalty, state.ratio, config.ratio_coef / state.kappa)
+        charged = penalised and config.ratio_coef > 0 and state.ratio_fits > 0
         return SimulatedReward(
             penalty,
             coef=state.kappa if penalised else 0.0,
             shift=state.h_min if config.shift_by_h_min else 0.0,
             divergence_reward=config.divergence_reward,
             divergence_mode=config.divergence_mode,
+            ratio=state.ratio if charged else None,
+            ratio_coef=config.ratio_coef if charged else 0.0,
+            ratio_key=state.ratio.out_keys[0],
         )
 
     def simulation_env(

@@ -40,14 +40,18 @@ def plan_and_evaluate(iteration: int) -> list[Phase]:
     ]
 
 
-def importance_weighted_rounds(config: RunConfig, iteration: int) -> list[Phase]:
+def importance_weighted_rounds(
+    config: RunConfig, iteration: int, fit_prior: bool = False
+) -> list[Phase]:
     """Algorithm 3: ``iw_iterations`` × [κ̃ → simulated data → ŵ, weighted VAE], and with
     ``joint.final_ratio_refit`` one more ŵ fit for the final model (``it<k>/iw<n>/ratio``)."""
     phases: list[Phase] = []
     rounds = config.joint.iw_iterations
     for j in range(rounds):
         phases.append(FitRatio(f"it{iteration}/iw{j}/ratio", iteration))
-        phases.append(FitModel(f"it{iteration}/iw{j}/vae", iteration, weighted=True))
+        phases.append(
+            FitModel(f"it{iteration}/iw{j}/vae", iteration, weighted=True, fit_prior=fit_prior)
+        )
     if config.joint.final_ratio_refit:
         phases.append(FitRatio(f"it{iteration}/iw{rounds}/ratio", iteration))
     return phases
@@ -70,10 +74,11 @@ def joint(config: RunConfig) -> list[Phase]:
 
 def policy_evaluation(config: RunConfig) -> list[Phase]:
     """Sect. V-A: the model fitted for a fixed target policy: plain VAE, then Algorithm 3
-    with the target policy's occupancy (no penalty, planning or evaluation phases)."""
-    phases = [*bounds(config), FitModel("it1/vae", 1)]
+    with the target policy's occupancy (no penalty, planning or evaluation phases); each model
+    fit also fits β⁰, which the simulated occupancy's belief starts from."""
+    phases = [*bounds(config), FitModel("it1/vae", 1, fit_prior=True)]
     for iteration in range(2, config.joint.outer_iterations + 1):
-        phases += importance_weighted_rounds(config, iteration)
+        phases += importance_weighted_rounds(config, iteration, fit_prior=True)
     return phases
 
 

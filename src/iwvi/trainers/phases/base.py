@@ -12,11 +12,13 @@ from tensordict import TensorDict, TensorDictBase
 from iwvi.objectives.penalty import kappa, min_nll, model_nll
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import FitResult
+from iwvi.trainers.prior_fit import fit_belief_prior
 from iwvi.trainers.state import RunState
 
 __all__ = [
     "Phase",
     "encode_tasks",
+    "fit_prior",
     "ratio_inputs",
     "ratio_on_offline",
     "record_fit",
@@ -71,6 +73,24 @@ def record_fit(state: RunState, name: str, result: FitResult) -> None:
 
 
 @torch.no_grad()
+def fit_prior(state: RunState, context: RunContext, record_name: str) -> None:
+    """β⁰ of the current encodings into ``state.prior`` (a VampPrior's fit recorded as
+    ``record_name``): the one place a belief's prior is fitted."""
+    config = context.config
+    prior, prior_fit = fit_belief_prior(
+        state.model,
+        state.data,
+        state.task_loc,
+        state.task_log_var,
+        config.belief,
+        state.num_validation,
+        config.seed,
+    )
+    if prior_fit is not None:
+        record_fit(state, record_name, prior_fit)
+    state.prior = prior
+
+
 def encode_tasks(state: RunState, h_min_z: str = "mean", seed: int = 0) -> None:
     """Writes ``task_loc``, ``task_log_var`` (q(z|D_m) of every task) and ``h_min``, with
     ``z = μ_m`` (``h_min_z="mean"``, eq. 13) or one ``z ~ q_m`` per task drawn from ``seed``

@@ -17,6 +17,7 @@ from iwvi.trainers.model_fit import fit_vae
 from iwvi.trainers.phases.base import (
     Phase,
     encode_tasks,
+    fit_prior,
     ratio_inputs,
     ratio_on_offline,
     record_fit,
@@ -32,7 +33,8 @@ class FitModel(Phase):
     """Fits the BAMDP model by the ELBO (eq. 3), or by eq. (14) with ``weighted=True``.
 
     Reads ``data`` (and ``ratio``, ``task_loc`` when weighted: ŵ^α on the offline
-    transitions, frozen); writes ``model``, ``task_loc``, ``task_log_var``, ``h_min``.
+    transitions, frozen); writes ``model``, ``task_loc``, ``task_log_var``, ``h_min`` (and
+    ``prior`` with ``fit_prior``).
     The weighted fit warm-starts from the current model.
 
     Example:
@@ -42,6 +44,9 @@ class FitModel(Phase):
 
     weighted: bool = False
     """fit with the importance weights of the last ratio fit (eq. 14)"""
+    fit_prior: bool = False
+    """then fit β⁰ of the new encodings (the policy-evaluation program, which has no
+    penalty-and-prior phase; a VampPrior's fit is recorded as ``<name>/prior``)"""
     hook: ClassVar[str] = "post_model_fit"
 
     def run(self, state: RunState, context: RunContext) -> RunState:
@@ -66,6 +71,8 @@ class FitModel(Phase):
         )
         record_fit(state, self.name, result)
         encode_tasks(state, config.penalty.h_min_z, config.seed)
+        if self.fit_prior:
+            fit_prior(state, context, f"{self.name}/prior")
         return state
 
 

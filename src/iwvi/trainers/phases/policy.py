@@ -11,7 +11,6 @@ import torch
 from tensordict.nn import TensorDictModuleBase
 
 from iwvi.config import RunConfig, SACConfig, eval_kwargs
-from iwvi.envs import LearnedBAMDP
 from iwvi.evaluation.bounds import evaluate_bounds, oracle_objective
 from iwvi.evaluation.prediction import planned_return_error
 from iwvi.evaluation.real import evaluate_in_real_bamdp
@@ -20,8 +19,7 @@ from iwvi.planning import ObjectiveEstimator, paired_difference
 from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
-from iwvi.trainers.phases.base import Phase, record_fit, update_kappa
-from iwvi.trainers.prior_fit import fit_belief_prior
+from iwvi.trainers.phases.base import Phase, fit_prior, record_fit, update_kappa
 from iwvi.trainers.state import RunState
 
 __all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"]
@@ -45,18 +43,7 @@ class FitPenaltyAndPrior(Phase):
 
     def run(self, state: RunState, context: RunContext) -> RunState:
         config = context.config
-        prior, prior_fit = fit_belief_prior(
-            state.model,
-            state.data,
-            state.task_loc,
-            state.task_log_var,
-            config.belief,
-            state.num_validation,
-            config.seed,
-        )
-        if prior_fit is not None:
-            record_fit(state, f"it{self.iteration}/prior", prior_fit)
-        state.prior = prior
+        fit_prior(state, context, f"it{self.iteration}/prior")
         data = state.data.clone(False)
         data["task_loc"] = state.task_loc.unsqueeze(1).expand(*data.batch_size, -1)
         data["task_log_var"] = state.task_log_var.unsqueeze(1).expand(*data.batch_size, -1)
@@ -199,14 +186,7 @@ class Evaluate(Phase):
         if "task_params" not in state.data.keys():
             return state  # a dataset without the true parameters: no model-error analysis
         error = planned_return_error(
-            LearnedBAMDP(
-                context.family,
-                state.model,
-                state.task_loc,
-                state.task_log_var,
-                belief,
-                state.state_bound,
-            ),
+            context.learned_bamdp(state, belief),
             state.data["task_params"][:, 0],
             policy,
             gamma=context.config.gamma,
