@@ -72,7 +72,6 @@ def record_fit(state: RunState, name: str, result: FitResult) -> None:
     state.results.setdefault("curves", {})[name] = result.history
 
 
-@torch.no_grad()
 def fit_prior(state: RunState, context: RunContext, record_name: str) -> None:
     """β⁰ of the current encodings into ``state.prior`` (a VampPrior's fit recorded as
     ``record_name``): the one place a belief's prior is fitted."""
@@ -91,6 +90,7 @@ def fit_prior(state: RunState, context: RunContext, record_name: str) -> None:
     state.prior = prior
 
 
+@torch.no_grad()
 def encode_tasks(state: RunState, h_min_z: str = "mean", seed: int = 0) -> None:
     """Writes ``task_loc``, ``task_log_var`` (q(z|D_m) of every task) and ``h_min``, with
     ``z = μ_m`` (``h_min_z="mean"``, eq. 13) or one ``z ~ q_m`` per task drawn from ``seed``
