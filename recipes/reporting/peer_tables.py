@@ -103,6 +103,10 @@ def _cell(values: list[float], signed: bool = False) -> str:
     return fmt(*mean_se(finite), signed=signed) if finite else "—"
 
 
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
 def peer_table(results: Path, study: str, task: str) -> list[str]:
     """One row per method on ``task``: seeds, return, joint − method, joint better / tie /
     worse, gap closed, minutes a run, budget."""
@@ -111,51 +115,71 @@ def peer_table(results: Path, study: str, task: str) -> list[str]:
     if not names:
         return []
     own, mean_oracle = _oracles(results, study, task)
-    columns = ("method", "seeds", "return", "joint − method (paired)", "joint better / tie / worse")
-    columns += ("gap closed", "minutes a run", "budget")
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    columns = ["method", "seeds", "return", "joint − method (paired)"]
+    columns += ["joint better / tie / worse", "gap closed", "minutes a run", "budget"]
+    lines = [_row(columns), "|" + "---|" * len(columns)]
     randoms = {s: _mean(r["bounds"]["random"]["per_task"]) for s, r in joints.items()}
 
     def gap(seed: int, value: float) -> float:
         return _gap(value, randoms[seed], own.get(seed, mean_oracle))
 
-    methods = {"two-stage": two_stage_return, "joint": joint_return}
-    for label, value_of in methods.items():
-        values = {s: value_of(r) for s, r in joints.items()}
-        diffs = (
-            [paired_cell(r, task_returns(r, "1")) for s, r in joints.items()]
-            if label == "two-stage"
-            else []
+    minutes = _minutes([r.get("total_seconds") for r in joints.values()])
+    two_stage = {s: two_stage_return(r) for s, r in joints.items()}
+    diffs = [paired_cell(r, task_returns(r, "1")) for r in joints.values()]
+    cells = [_cell([d[0] for d in diffs], signed=True), _tally(diffs)]
+    gaps = [gap(s, v) for s, v in two_stage.items()]
+    lines.append(
+        _row(
+            [
+                "two-stage",
+                str(len(joints)),
+                _cell([*two_stage.values()]),
+                *cells,
+                _cell(gaps),
+                minutes,
+                "the main job",
+            ]
         )
-        row = [label, str(len(values)), _cell(list(values.values()))]
-        row += [
-            _cell([d[0] for d in diffs], signed=True) if diffs else "",
-            _tally(diffs) if diffs else "",
-        ]
-        row += [
-            _cell([gap(s, v) for s, v in values.items()]),
-            _minutes([r.get("total_seconds") for r in joints.values()]),
-            "the main job",
-        ]
-        lines.append("| " + " | ".join(row) + " |")
+    )
+    joint = {s: joint_return(r) for s, r in joints.items()}
+    gaps = [gap(s, v) for s, v in joint.items()]
+    lines.append(
+        _row(
+            [
+                "joint",
+                str(len(joints)),
+                _cell([*joint.values()]),
+                "—",
+                "—",
+                _cell(gaps),
+                minutes,
+                "the main job",
+            ]
+        )
+    )
     for name in names:
         runs = recorded_runs(results / study, task, name)
-        values, diffs, gaps = [], [], []
-        for seed, peer in runs:
-            value = _mean(peer["last"]["per_task"])
-            values.append(value)
-            joint = joints.get(seed)
-            if joint is not None and _same_tasks(peer, joint):
-                diffs.append(paired_cell(joint, peer["last"]["per_task"]))
-                gaps.append(gap(seed, value))
+        values = [_mean(peer["last"]["per_task"]) for _, peer in runs]
+        paired_runs = [(s, p) for s, p in runs if s in joints and _same_tasks(p, joints[s])]
+        diffs = [paired_cell(joints[s], p["last"]["per_task"]) for s, p in paired_runs]
+        gaps = [gap(s, _mean(p["last"]["per_task"])) for s, p in paired_runs]
         budget = runs[0][1]["provenance"]["config"]["peer"]["gradient_steps"]
-        row = [f"`{name[len(PEER_PREFIX) :]}`", str(len(runs)), _cell(values)]
-        row += [_cell([d[0] for d in diffs], signed=True), _tally(diffs), _cell(gaps)]
-        row += [_minutes([p.get("train_seconds") for _, p in runs]), f"{budget:,} steps"]
-        lines.append("| " + " | ".join(row) + " |")
-    random = _cell(list(randoms.values()))
+        cells = [_cell([d[0] for d in diffs], signed=True), _tally(diffs), _cell(gaps)]
+        seconds = [p.get("train_seconds") for _, p in runs]
+        lines.append(
+            _row(
+                [
+                    f"`{name[len(PEER_PREFIX) :]}`",
+                    str(len(runs)),
+                    _cell(values),
+                    *cells,
+                    _minutes(seconds),
+                    f"{budget:,} steps",
+                ]
+            )
+        )
     top = "—" if mean_oracle is None else f"{fmt(mean_oracle)} ({len(own)} seeds)"
-    lines += ["", f"Random {random}; oracle {top}."]
+    lines += ["", f"Random {_cell(list(randoms.values()))}; oracle {top}."]
     return lines
 
 
