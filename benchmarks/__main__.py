@@ -37,6 +37,11 @@ SUITES = {
     "mujoco": ("benchmarks.bench_mujoco", [], ["--batch", "16"]),
     "belief": ("benchmarks.bench_belief", [], None),
     "joint": ("benchmarks.bench_joint", [], []),
+    "peers": (
+        "benchmarks.bench_peers",
+        [],
+        ["--steps", "3", "--blocks", "1", "--algos", "td3bc,bc"],
+    ),
 }
 """name: (module, arguments, arguments with --quick; None: skipped with --quick)"""
 DEVICE_SUITES = ("planning",)

@@ -21,8 +21,8 @@ from iwvi.evaluation import evaluate_in_real_bamdp, make_evaluation_env
 from iwvi.models import BAMDPModel
 from iwvi.planning import make_sac_modules
 from iwvi.tasks import ViscousPendulum
+from iwvi.trainers import POLICY_OBS_KEYS
 from iwvi.trainers.builders import make_belief
-from iwvi.trainers.joint import POLICY_OBS_KEYS
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
