@@ -18,7 +18,9 @@ The tables are made from ``results/`` (runs recorded there earlier count even wh
 directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``,
 draws the plain model's error where the two-stage policy goes (every study, from ``results/``)
 as ``docs/figures/two_stage_return_error.png`` and rewrites docs/results.md between the
-``<!-- generated:begin/end -->`` markers.
+``<!-- generated:begin/end -->`` markers, and the README's short results table between its
+``<!-- results:begin/end -->`` markers (``--readme``; by default only when ``--doc`` is the
+checkout's own docs/results.md).
 
     python recipes/report.py                # from ./runs
     python recipes/report.py --runs /elsewhere/runs
@@ -51,6 +53,7 @@ from reporting.layout import REPO, oracle, recorded_runs, shift_regimes
 from reporting.numbers import fmt, mean_se, verdict
 from reporting.peer_tables import collect_peers, peer_studies
 from reporting.policy_tables import error_cut, policy_evaluation, policy_table
+from reporting.readme_table import readme_table
 
 __all__ = [
     "RETURN_ERROR_FIGURE",
@@ -71,6 +74,7 @@ __all__ = [
     "peer_studies",
     "policy_evaluation",
     "policy_table",
+    "readme_table",
     "recorded_runs",
     "return_error_figure",
     "return_error_panel",
@@ -81,15 +85,17 @@ __all__ = [
 ]
 
 BEGIN, END = "<!-- generated:begin -->", "<!-- generated:end -->"
+README_BEGIN, README_END = "<!-- results:begin -->", "<!-- results:end -->"
 
 
-def write_section(doc: Path, lines: list[str]) -> None:
-    """Replaces the generated section of ``doc`` (appends one if the markers are absent)."""
+def write_section(doc: Path, lines: list[str], begin: str = BEGIN, end: str = END) -> None:
+    """Replaces the generated section of ``doc`` between ``begin`` and ``end`` (appends one
+    if the markers are absent)."""
     text = doc.read_text() if doc.exists() else "# Results\n"
-    block = "\n".join([BEGIN, *lines, END])
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + block + rest.split(END, 1)[1]
+    block = "\n".join([begin, *lines, end])
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        text = head + block + rest.split(end, 1)[1]
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     doc.write_text(text)
@@ -102,6 +108,13 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--results", type=Path, default=REPO / "results")
     parser.add_argument("--doc", type=Path, default=REPO / "docs" / "results.md")
+    parser.add_argument(
+        "--readme",
+        type=Path,
+        default=None,
+        help="where the short results table goes (default: the checkout's README.md when "
+        "--doc is the checkout's docs/results.md; otherwise none)",
+    )
     args = parser.parse_args(argv)
     for runs in args.runs:
         if not runs.is_dir():
@@ -116,6 +129,11 @@ def main(argv: list[str] | None = None) -> None:
     lines += copy_figures(args.runs, args.doc.parent / "figures", recorded)
     lines += return_error_figure(args.results, args.doc.parent / "figures")
     write_section(args.doc, lines)
+    readme = args.readme
+    if readme is None and args.doc.resolve() == (REPO / "docs" / "results.md").resolve():
+        readme = REPO / "README.md"
+    if readme is not None:
+        write_section(readme, readme_table(args.results), README_BEGIN, README_END)
     print("\n".join(lines))
 
 

@@ -626,3 +626,33 @@ def test_peers_are_collected_beside_their_run_and_paired_with_joint(report, tmp_
     assert "32.00 (−20.00 ± 0.00, joint worse)" in seed0
     unpaired = next(line for line in lines if line.startswith("| `iql-belief` | 1 |"))
     assert "| 5.00 | — | 0 / 0 / 0 |" in unpaired
+
+
+def test_the_readme_table_is_generated_between_its_markers(report, tmp_path):
+    runs, random = tmp_path / "runs", [-20.0, -22.0, -24.0]
+    for seed, joint in ((0, [10.0, 12.0, 14.0]), (1, [0.0, 3.0, 0.0])):
+        run = runs / "joint" / "halfcheetah" / f"seed{seed}"
+        _write(run, _joint_run([0.0, 0.0, 0.0], joint, random))
+        _write(run / "peers" / "iql-none", _peer([30.0, 32.0, 34.0], random))
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        "# x\n\nabove\n\n<!-- results:begin -->\nold\n<!-- results:end -->\n\nbelow\n"
+    )
+    report.main(
+        [
+            "--runs",
+            str(runs),
+            "--results",
+            str(tmp_path / "res"),
+            "--doc",
+            str(tmp_path / "r.md"),
+            "--readme",
+            str(readme),
+        ]
+    )
+    text = readme.read_text()
+    assert "above" in text and "below" in text and "\nold\n" not in text
+    row = next(line for line in text.splitlines() if "| halfcheetah | 2 |" in line)
+    # random −22, two-stage 0, joint 12 and 1 (6.5 ± 5.5): seed 0 better, seed 1 +1 ± 1 a tie
+    assert "| −22.00 | 0.00 ± 0.00 | 6.50 ± 5.50 | 1 / 1 / 0 | 32.00 (`iql-none`) | — |" in row
+    assert len([line for line in text.splitlines() if line.startswith("| [")]) == 1
