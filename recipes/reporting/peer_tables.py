@@ -179,8 +179,23 @@ def peer_table(results: Path, study: str, task: str) -> list[str]:
             )
         )
     top = "—" if mean_oracle is None else f"{fmt(mean_oracle)} ({len(own)} seeds)"
-    lines += ["", f"Random {_cell(list(randoms.values()))}; oracle {top}."]
+    cpus = sorted(
+        {_cpu(p) for name in names for _, p in recorded_runs(results / study, task, name)}
+    )
+    lines += [
+        "",
+        f"Random {_cell(list(randoms.values()))}; oracle {top}. Peers ran on: {'; '.join(cpus)}.",
+    ]
     return lines
+
+
+def _cpu(peer: dict) -> str:
+    """The CPU a peer ran on, from its provenance (``—`` where it has none)."""
+    machine = peer.get("provenance", {}).get("machine")
+    if not machine:
+        return "—"
+    extensions = ", ".join(machine.get("cpu_extensions", []))
+    return f"{machine['cpu']} ({extensions}), {machine.get('torch_threads', '?')} thread(s)"
 
 
 def paired_cell(joint: dict, other: list[float]) -> tuple[float, float]:
