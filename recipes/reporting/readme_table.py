@@ -16,12 +16,7 @@ README_ROWS = (
     ("paper", "pendulum", "Table 1, `preset=paper`", "results.md#table-1-presetpaper"),
     ("paper", "cartpole", "Table 1, `preset=paper`", "results.md#table-1-presetpaper"),
     ("default", "halfcheetah", "HalfCheetah, `preset=default`", "results.md#mujoco-generated"),
-    (
-        "shift_cartpole_down",
-        "cartpole",
-        "covariate shift `cartpole_down`",
-        "results.md#covariate-shift-generated",
-    ),
+    ("default", "pendulum", "Table 1, `preset=default`", "results.md#table-1-presetdefault"),
 )
 """(study, task, label, the docs page and anchor with the full tables)."""
 
