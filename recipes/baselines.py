@@ -21,11 +21,11 @@ import json
 from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from common import make_run_logger
 from iwvi.config.hydra import settings
 from iwvi.peers.run import open_main_run, run_peer
-from iwvi.utils import make_logger
 from startup import started
 
 
@@ -39,16 +39,8 @@ def main(cfg: DictConfig) -> dict:
     with started(cfg, lock_dir=peer_dir) as (config, threads):
         run = open_main_run(config, settings(cfg))  # the main job's config, data and tasks
         out = Path(peer_dir(config))
-        logger = make_logger(
-            config.logger.backend,
-            out,
-            f"peer_{config.peer_name}_{run.config.task}_seed{run.config.seed}",
-            project=config.logger.project,
-            mode=config.logger.mode,
-            resume=(out / "checkpoint.pt").exists(),
-        )
-        if logger is not None:
-            logger.log_hparams(OmegaConf.to_container(cfg, resolve=True))
+        name = f"peer_{config.peer_name}_{run.config.task}_seed{run.config.seed}"
+        logger = make_run_logger(config, out, cfg, exp_name=name)  # resumes with the peer
         results = run_peer(config, run, threads, logger)
     summary = {k: results[k] for k in ("peer", "task", "seed", "return", "train_seconds")}
     summary["random"] = results["random"]["mean"]

@@ -11,12 +11,13 @@ from iwvi.config import RunConfig
 from iwvi.utils import make_logger
 
 
-def make_run_logger(config: RunConfig, run_dir: Path, cfg: DictConfig):
-    """The run's torchrl logger (``None`` for ``logger.backend=none``), its hparams logged."""
+def make_run_logger(config: RunConfig, run_dir: Path, cfg: DictConfig, exp_name: str | None = None):
+    """The run's torchrl logger (``None`` for ``logger.backend=none``), its hparams logged;
+    ``exp_name`` defaults to ``<name>_<task>_seed<seed>``."""
     logger = make_logger(
         config.logger.backend,
         run_dir,
-        f"{config.name}_{config.task}_seed{config.seed}",
+        exp_name or f"{config.name}_{config.task}_seed{config.seed}",
         project=config.logger.project,
         mode=config.logger.mode,
         resume=(run_dir / "checkpoint.pt").exists(),  # a rerun that resumes: the same wandb run
