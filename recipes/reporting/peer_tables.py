@@ -123,61 +123,32 @@ def peer_table(results: Path, study: str, task: str) -> list[str]:
     def gap(seed: int, value: float) -> float:
         return _gap(value, randoms[seed], own.get(seed, mean_oracle))
 
+    def method_row(label: str, returns: dict[int, list[float]], paired_seeds, minutes, budget):
+        """A method's row from its per-task returns by seed; paired with joint on
+        ``paired_seeds`` (``None``: joint itself)."""
+        cells = [label, str(len(returns)), _cell([_mean(v) for v in returns.values()])]
+        if paired_seeds is None:
+            cells += ["—", "—"]
+        else:
+            diffs = [paired_cell(joints[s], returns[s]) for s in paired_seeds]
+            cells += [_cell([d[0] for d in diffs], signed=True), _tally(diffs)]
+        seeds = returns if paired_seeds is None else paired_seeds
+        cells.append(_cell([gap(s, _mean(returns[s])) for s in seeds]))
+        return _row([*cells, minutes, budget])
+
     minutes = _minutes([r.get("total_seconds") for r in joints.values()])
-    two_stage = {s: two_stage_return(r) for s, r in joints.items()}
-    diffs = [paired_cell(r, task_returns(r, "1")) for r in joints.values()]
-    cells = [_cell([d[0] for d in diffs], signed=True), _tally(diffs)]
-    gaps = [gap(s, v) for s, v in two_stage.items()]
-    lines.append(
-        _row(
-            [
-                "two-stage",
-                str(len(joints)),
-                _cell([*two_stage.values()]),
-                *cells,
-                _cell(gaps),
-                minutes,
-                "the main job",
-            ]
-        )
-    )
-    joint = {s: joint_return(r) for s, r in joints.items()}
-    gaps = [gap(s, v) for s, v in joint.items()]
-    lines.append(
-        _row(
-            [
-                "joint",
-                str(len(joints)),
-                _cell([*joint.values()]),
-                "—",
-                "—",
-                _cell(gaps),
-                minutes,
-                "the main job",
-            ]
-        )
-    )
+    two_stage = {s: task_returns(r, "1") for s, r in joints.items()}
+    lines.append(method_row("two-stage", two_stage, list(joints), minutes, "the main job"))
+    joint = {s: task_returns(r, joint_iteration(r)) for s, r in joints.items()}
+    lines.append(method_row("joint", joint, None, minutes, "the main job"))
     for name in names:
         runs = recorded_runs(results / study, task, name)
-        values = [_mean(peer["last"]["per_task"]) for _, peer in runs]
-        paired_runs = [(s, p) for s, p in runs if s in joints and _same_tasks(p, joints[s])]
-        diffs = [paired_cell(joints[s], p["last"]["per_task"]) for s, p in paired_runs]
-        gaps = [gap(s, _mean(p["last"]["per_task"])) for s, p in paired_runs]
+        returns = {s: p["last"]["per_task"] for s, p in runs}
+        pairable = [s for s, p in runs if s in joints and _same_tasks(p, joints[s])]
         budget = runs[0][1]["provenance"]["config"]["peer"]["gradient_steps"]
-        cells = [_cell([d[0] for d in diffs], signed=True), _tally(diffs), _cell(gaps)]
-        seconds = [p.get("train_seconds") for _, p in runs]
-        lines.append(
-            _row(
-                [
-                    f"`{name[len(PEER_PREFIX) :]}`",
-                    str(len(runs)),
-                    _cell(values),
-                    *cells,
-                    _minutes(seconds),
-                    f"{budget:,} steps",
-                ]
-            )
-        )
+        seconds = _minutes([p.get("train_seconds") for _, p in runs])
+        label = f"`{name[len(PEER_PREFIX) :]}`"
+        lines.append(method_row(label, returns, pairable, seconds, f"{budget:,} steps"))
     top = "—" if mean_oracle is None else f"{fmt(mean_oracle)} ({len(own)} seeds)"
     cpus = sorted(
         {_cpu(p) for name in names for _, p in recorded_runs(results / study, task, name)}
