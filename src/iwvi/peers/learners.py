@@ -25,9 +25,9 @@ __all__ = ["PeerLearner"]
 
 
 def _trainable(params) -> list[torch.Tensor]:
-    """The tensors of a loss's parameter TensorDict that gradients reach (not the constant
-    input statistics, which are buffers)."""
-    return [p for p in params.values(True, True) if p.requires_grad]
+    """The tensors among ``params`` that gradients reach (not the constant input statistics,
+    which are buffers)."""
+    return [p for p in params if p.requires_grad]
 
 
 class PeerLearner:
@@ -77,17 +77,17 @@ class PeerLearner:
         if algo == "td3bc":
             self.target = SoftUpdate(self.loss, eps=config.td3bc.target_polyak)
             self.actor_optim = torch.optim.Adam(
-                _trainable(self.loss.actor_network_params), lr=config.lr
+                _trainable(self.loss.actor_network_params.values(True, True)), lr=config.lr
             )
             self.critic_optim = torch.optim.Adam(
-                _trainable(self.loss.qvalue_network_params), lr=config.lr
+                _trainable(self.loss.qvalue_network_params.values(True, True)), lr=config.lr
             )
             self.optimizers = {"actor": self.actor_optim, "critic": self.critic_optim}
         else:
             if algo in ("iql", "cql"):
                 tau = config.iql.tau if algo == "iql" else config.cql.tau
                 self.target = SoftUpdate(self.loss, tau=tau)
-            params = [p for p in self.loss.parameters() if p.requires_grad]
+            params = _trainable(self.loss.parameters())  # with CQL's α and α′
             self.optimizers = {"all": torch.optim.Adam(params, lr=config.lr)}
 
     def _make_loss(self, action_spec: Bounded) -> LossModule:

@@ -265,7 +265,7 @@ def run_peer(
         "paired": paired(last["per_task"], methods),
         "model": model,
         "bf16": bf16,
-        "train_seconds": trained["history"][-1]["seconds"],
+        "train_seconds": trained["train_seconds"],
         "provenance": provenance,
     }
     (out_dir / "results.json").write_text(json.dumps(results, indent=2))

@@ -64,7 +64,7 @@ def train_peer(
     if resume is not None:
         learner.load_state_dict(resume["learner"])
         generator.set_state(resume["generator"])
-        load_rng_state(resume["rng"], torch.device("cpu"))
+        load_rng_state(resume["rng"], generator.device)
         step, history, seconds, last = (
             resume["step"],
             resume["history"],
@@ -103,7 +103,7 @@ def train_peer(
                     {
                         "learner": learner.state_dict(),
                         "generator": generator.get_state(),
-                        "rng": rng_state(torch.device("cpu")),
+                        "rng": rng_state(generator.device),
                         "step": step,
                         "history": history,
                         "seconds": elapsed,
