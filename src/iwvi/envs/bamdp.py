@@ -118,21 +118,33 @@ class SimulatedReward:
         """Whether a step pays anything beyond its known reward (penalty or charge)."""
         return (self.penalty is not None and self.coef != 0.0) or self.charged
 
-    def terms(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
-        """The two parts of :meth:`cost` at the steps of ``tensordict`` (``[..., 1]`` each):
-        ``penalty`` = coef · (û − shift) and ``charge`` = ratio_coef · max(log ŵ, 0); the
-        modules read their own keys and write nothing into ``tensordict``."""
-        zero = torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
-        out = {"penalty": zero, "charge": zero}
+    def _parts(self, tensordict: TensorDictBase) -> tuple[torch.Tensor | None, torch.Tensor | None]:
+        """(penalty, charge) at the steps of ``tensordict``, ``None`` for a term not paid."""
+        penalty = charge = None
         if self.penalty is not None and self.coef != 0.0:
             value = self.penalty(tensordict.select(*self.penalty.in_keys)).get(self.key)
-            out["penalty"] = self.coef * (value - self.shift)
+            penalty = self.coef * (value - self.shift)
         if self.charged:
             weight = self.ratio(tensordict.select(*self.ratio.in_keys)).get(self.ratio_key)
-            out["charge"] = self.ratio_coef * weight.log().clamp_min(0)
-        return out
+            charge = self.ratio_coef * weight.log().clamp_min(0)
+        return penalty, charge
+
+    def terms(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
+        """The two parts of :meth:`cost` at the steps of ``tensordict`` (``[..., 1]`` each, 0
+        where a term is not paid): ``penalty`` = coef · (û − shift) and ``charge`` =
+        ratio_coef · max(log ŵ, 0); the modules read their own keys and write nothing into
+        ``tensordict``."""
+        zero = torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
+        penalty, charge = self._parts(tensordict)
+        return {
+            "penalty": zero if penalty is None else penalty,
+            "charge": zero if charge is None else charge,
+        }
 
     def cost(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """What a (non-diverging) simulated step pays: penalty plus charge, ``[..., 1]``."""
-        terms = self.terms(tensordict)
-        return terms["penalty"] + terms["charge"]
+        """What a (non-diverging) simulated step pays: penalty plus charge, ``[..., 1]`` (the
+        simulation's step: only the terms paid are computed)."""
+        paid = [part for part in self._parts(tensordict) if part is not None]
+        if not paid:
+            return torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
+        return paid[0] if len(paid) == 1 else paid[0] + paid[1]
