@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from conftest import TINY_ORACLE_SAC, assert_same_results, make_trainer, tiny_config
+from iwvi.config import SimConfig
 from iwvi.planning import ObjectiveEstimator, SACPlanner
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
 from iwvi.trainers.checkpoint import load_checkpoint, save_checkpoint
@@ -56,13 +57,26 @@ def test_negative_checkpoint_interval_is_a_named_error():
         dataclasses.replace(tiny_config(), checkpoint_every=-1)
 
 
+# the paper's rollouts, and rollouts branched from the data with real transitions in SAC's batch
+ROLLOUTS = {
+    "initial_law": {},
+    "branched_real": {"sim": SimConfig(start="offline", rollout_length=5), "real_ratio": 0.5},
+}
+
+
 @pytest.mark.slow
-def test_a_run_killed_inside_planning_resumes_there(tmp_path):
+@pytest.mark.parametrize("rollouts", ROLLOUTS)
+def test_a_run_killed_inside_planning_resumes_there(rollouts, tmp_path):
     config = tiny_config(outer=1)
+    extra = dict(ROLLOUTS[rollouts])
+    real_ratio = extra.pop("real_ratio", 0.0)
     config = dataclasses.replace(
         config,
         checkpoint_every=40,
-        sac=dataclasses.replace(config.sac, total_transitions=160, check_every=40),
+        sac=dataclasses.replace(
+            config.sac, total_transitions=160, check_every=40, real_ratio=real_ratio
+        ),
+        **extra,
     )
     uninterrupted = make_trainer(config, tmp_path / "a").train()
 

@@ -39,6 +39,7 @@ from iwvi.config.sections import (
     PredictionConfig,
     RatioConfig,
 )
+from iwvi.config.sim import SIM_STARTS, SimConfig
 
 __all__ = [
     "AGGREGATIONS",
@@ -48,6 +49,7 @@ __all__ = [
     "PEER_ALGOS",
     "PEER_CONTEXTS",
     "PRESETS",
+    "SIM_STARTS",
     "VAMP_FIT",
     "WARM_START_MODES",
     "BeliefConfig",
@@ -69,6 +71,7 @@ __all__ = [
     "RatioConfig",
     "RunConfig",
     "SACConfig",
+    "SimConfig",
     "TD3BCSettings",
     "eval_kwargs",
     "task_family",

@@ -19,6 +19,7 @@ from iwvi.config.sections import (
     PredictionConfig,
     RatioConfig,
 )
+from iwvi.config.sim import SimConfig
 from iwvi.utils.checks import check_field
 
 __all__ = ["PRESETS", "PolicyEvaluationRunConfig", "RunConfig", "eval_kwargs", "task_family"]
@@ -80,6 +81,8 @@ class RunConfig:
     sac: SACConfig = field(default_factory=lambda: SACConfig(num_envs=8, angle_features=True))
     """SAC in the simulation BAMDP; 8 parallel envs, each env step followed by 8 updates; its
     γ, device and seed are the run's (``gamma``, ``device``, and a seed drawn per phase)"""
+    sim: SimConfig = field(default_factory=SimConfig)
+    """where the planner's rollouts start and how long they run"""
     joint: JointConfig = field(default_factory=JointConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)

@@ -101,6 +101,11 @@ class SACConfig:
     Adam step (``SACLoss``'s); ``"critic_first"``: the critics step first and the actor's
     loss is computed with the updated critics (the authors' SAC)."""
 
+    real_ratio: float = 0.0
+    """Fraction of every gradient step's batch drawn from the real transitions the planner is
+    given (the offline data with their prefix beliefs, :func:`~iwvi.envs.offline_transitions`),
+    the rest from the replay of simulated ones; ``round(real_ratio × batch_size)`` each."""
+
     def __post_init__(self) -> None:
         positive = ("actor_lr", "critic_lr", "alpha", "batch_size", "utd_ratio")
         for name in (*positive, "total_transitions", "log_interval"):
@@ -109,6 +114,12 @@ class SACConfig:
             self, "hidden", len(self.hidden) > 0 and min(self.hidden) > 0, "positive widths"
         )
         check_field(self, "tau", 0 < self.tau <= 1, "in (0, 1]")
+        check_field(
+            self,
+            "real_ratio",
+            0 <= self.real_ratio < 1 and self.real_batch < self.batch_size,
+            "in [0, 1), leaving simulated transitions in every batch",
+        )
         check_field(self, "warmup_transitions", self.warmup_transitions >= 0, ">= 0")
         if self.buffer_size is not None:
             check_field(self, "buffer_size", self.buffer_size >= self.batch_size, ">= batch_size")
@@ -145,3 +156,13 @@ class SACConfig:
             20000
         """
         return max(self.total_transitions - self.warmup_transitions, 0) * self.utd_ratio
+
+    @property
+    def real_batch(self) -> int:
+        """Real transitions in each gradient step's batch.
+
+        Example:
+            >>> SACConfig(batch_size=256, real_ratio=0.5).real_batch
+            128
+        """
+        return round(self.real_ratio * self.batch_size)

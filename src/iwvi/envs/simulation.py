@@ -12,6 +12,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from iwvi.envs.bamdp import LearnedBAMDP, SimulatedReward
+from iwvi.envs.branching import OfflineStarts
 
 __all__ = ["SimulationBAMDPEnv", "offline_state_bound"]
 
@@ -25,7 +26,10 @@ class SimulationBAMDPEnv(EnvBase):
     ``Δs ~ P̂_θ(·|s, a, z)``, pays the family's known reward of the transition minus
     ``coef × (penalty − shift)`` (:class:`~iwvi.envs.SimulatedReward`, when a penalty module
     is plugged in), updates the belief with the simulated transition, and truncates at the
-    horizon. A state that leaves the bound is clipped, ends the episode (``terminated``) and
+    horizon. With ``starts`` (:class:`~iwvi.envs.branching.OfflineStarts`), a reset instead
+    branches from an offline state drawn uniformly, in the task it was collected in, with the
+    belief of its episode's prefix, and ``rollout_length`` steps truncate the rollout (the
+    critic bootstraps there; docs/concepts.md, "Rollouts from the data"). A state that leaves the bound is clipped, ends the episode (``terminated``) and
     pays the divergence reward (the authors' divergence rule): as its reward
     (``divergence_mode="set"``) or added to the step's penalised reward (``"add"``).
 
@@ -42,6 +46,9 @@ class SimulationBAMDPEnv(EnvBase):
         task_assignment: ``[B]`` task index of every sub-env, fixed across resets (for
             per-task simulated data); ``None`` draws a task uniformly at each reset.
         device: where the env lives (``None``: the encodings' device).
+        starts: branch every episode from one of these offline states (``None``: the
+            family's initial law and the prior belief). Not with ``task_assignment``.
+        rollout_length: steps before truncation (``None``: the family's horizon).
 
     Example:
         >>> from iwvi.envs import LearnedBAMDP
@@ -65,6 +72,8 @@ class SimulationBAMDPEnv(EnvBase):
         sample_z: bool = True,
         task_assignment: torch.Tensor | None = None,
         device: torch.device | str | None = None,
+        starts: OfflineStarts | None = None,
+        rollout_length: int | None = None,
     ) -> None:
         if len(batch_size) != 1:
             raise ValueError(f"batch_size={list(batch_size)}; expected one dimension [B]")
@@ -88,6 +97,16 @@ class SimulationBAMDPEnv(EnvBase):
             if task_assignment.min() < 0 or task_assignment.max() >= self.num_tasks:
                 raise ValueError(f"task_assignment must index the {self.num_tasks} tasks")
         self.task_assignment = task_assignment
+        if starts is not None:
+            if task_assignment is not None:
+                raise ValueError("starts and task_assignment exclude each other")
+            if len(starts) == 0 or int(starts.task_index.max()) >= self.num_tasks:
+                raise ValueError(f"starts must be non-empty and index the {self.num_tasks} tasks")
+            starts = starts.to(device)
+        self.starts = starts
+        if rollout_length is not None and rollout_length < 1:
+            raise ValueError(f"rollout_length={rollout_length}; expected >= 1 or None")
+        self.horizon = int(rollout_length) if rollout_length is not None else bamdp.family.horizon
         self.rng = torch.Generator(device=device)
         # sub-env steps that diverged / whose prediction was not finite (device counters, read
         # by divergence_counts() only, so that a step never waits on the host)
@@ -143,7 +162,10 @@ class SimulationBAMDPEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         bs, dev = self.batch_size, self.device
-        if self.task_assignment is not None:
+        if self.starts is not None:
+            start = torch.randint(len(self.starts), bs, generator=self.rng, device=dev)
+            task = self.starts.task_index[start]
+        elif self.task_assignment is not None:
             task = self.task_assignment.clone()
         else:
             task = torch.randint(self.num_tasks, bs, generator=self.rng, device=dev)
@@ -153,9 +175,14 @@ class SimulationBAMDPEnv(EnvBase):
             noise = torch.randn(loc.shape, generator=self.rng, device=dev)
             z = loc + noise * (0.5 * log_var).exp()
         zeros = torch.zeros((*bs, 1), dtype=torch.bool, device=dev)
+        if self.starts is not None:
+            observation, belief = self.starts.observation[start], self.starts.belief[start]
+        else:
+            observation = self.family.sample_initial_state(bs, self.rng)
+            belief = self.belief.init_state(bs)
         return TensorDict(
-            observation=self.family.sample_initial_state(bs, self.rng),
-            belief=self.belief.init_state(bs),
+            observation=observation,
+            belief=belief,
             z=z,
             task_loc=loc,
             task_log_var=log_var,
@@ -183,7 +210,7 @@ class SimulationBAMDPEnv(EnvBase):
             reward = reward - paid.cost(tensordict.copy().set("action", action))
         belief = self.belief.update(tensordict["belief"], state, action, next_state)
         step_count = tensordict["step_count"] + 1
-        truncated = step_count >= fam.horizon
+        truncated = step_count >= self.horizon
         # a non-finite model prediction always counts as a divergence (and keeps the old state)
         diverged = ~torch.isfinite(next_state).all(-1, keepdim=True)
         self._nonfinite_steps += diverged.sum()

@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
@@ -72,6 +72,10 @@ class SACPlanner:
             the env. The networks and the replay buffer live on ``env.device``.
         update_threads: torch threads of the gradient updates (collection keeps the
             caller's); see :mod:`iwvi.utils.threads`.
+        real_transitions: real transitions in the replay's layout (``obs_keys``, the action,
+            and ``("next", ...)`` of the obs keys, reward, done and terminated), of which
+            every gradient step's batch takes ``config.real_batch``
+            (:func:`~iwvi.envs.offline_transitions`; needed when ``config.real_ratio > 0``).
 
     Example:
         >>> from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
@@ -98,6 +102,7 @@ class SACPlanner:
         gamma: float = 0.99,
         seed: int = 0,
         update_threads: int = 1,
+        real_transitions: TensorDictBase | None = None,
     ) -> None:
         config = config if config is not None else SACConfig()
         if update_threads < 1:
@@ -141,6 +146,8 @@ class SACPlanner:
             ("next", "done"),
             ("next", "terminated"),
         ]
+        self.real = self._real_transitions(real_transitions)
+        """The real transitions of the mixed batches (``None``: simulated only)."""
         self.transitions = 0
         self.updates = 0
         self._steps: StepCollector | None = None
@@ -389,9 +396,29 @@ class SACPlanner:
 
         Returns the mean ``loss_actor`` and ``loss_qvalue`` (device tensors, not synced).
         """
-        losses = self.learner(self.replay_buffer, num_updates, self.update_threads)
+        real_batch = self.config.real_batch if self.real is not None else 0
+        losses = self.learner(
+            self.replay_buffer, num_updates, self.update_threads, self.real, real_batch
+        )
         self.updates += num_updates
         return losses
+
+    def _real_transitions(self, real: TensorDictBase | None) -> TensorDictBase | None:
+        """``real`` checked against the replay's keys, on the planner's device."""
+        if self.config.real_ratio > 0 and real is None:
+            raise ValueError(
+                f"SACConfig.real_ratio={self.config.real_ratio} needs real_transitions"
+            )
+        if real is None or self.config.real_ratio == 0:
+            return None
+        present = set(real.keys(True, True))
+        missing = [key for key in self._keys if unravel_key(key) not in present]
+        if missing or real.batch_dims != 1 or len(real) == 0:
+            raise ValueError(
+                f"real_transitions must be a non-empty [P] tensordict with {self._keys}; "
+                f"missing {missing}"
+            )
+        return real.select(*self._keys).to(self.device)
 
     def _log_scalars(self, scalars: Mapping[str, float]) -> None:
         """Logs ``<log_prefix>/<name>`` at the current transition count."""

@@ -60,6 +60,34 @@ def describe_updates(bf16: bool, compiled: bool) -> str:
     return ("bf16" if bf16 else "fp32") + (", compiled" if compiled else "")
 
 
+def draw_batches(
+    replay_buffer: ReplayBuffer,
+    num_updates: int,
+    batch_size: int,
+    real: TensorDictBase | None = None,
+    real_batch: int = 0,
+) -> TensorDictBase:
+    """``[num_updates, batch_size]`` transitions, one row per gradient step: its first
+    ``real_batch`` drawn uniformly from ``real`` (with replacement, from torch's global RNG,
+    as the replay's sampler), the rest from ``replay_buffer``; with the keys of ``real``.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> replay = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
+        >>> replay.extend(TensorDict(x=torch.zeros(8, 1), batch_size=[8]))
+        >>> real = TensorDict(x=torch.ones(5, 1), batch_size=[5])
+        >>> draw_batches(replay, 3, 4, real, real_batch=1)["x"].sum(1).flatten().tolist()
+        [1.0, 1.0, 1.0]
+    """
+    simulated = batch_size - real_batch
+    batch = replay_buffer.sample(num_updates * simulated).reshape(num_updates, simulated)
+    if real is None or real_batch == 0:
+        return batch
+    index = torch.randint(len(real), (num_updates, real_batch), device=real.device)
+    return torch.cat((real[index], batch.select(*real.keys(True, True))), 1)
+
+
 class SACUpdate:
     """``update(replay_buffer, n, threads)``: ``n`` gradient steps on one replay draw.
 
@@ -169,12 +197,17 @@ class SACUpdate:
         )
 
     def __call__(
-        self, replay_buffer: ReplayBuffer, num_updates: int, threads: int = 1
+        self,
+        replay_buffer: ReplayBuffer,
+        num_updates: int,
+        threads: int = 1,
+        real: TensorDictBase | None = None,
+        real_batch: int = 0,
     ) -> dict[str, torch.Tensor]:
-        """Takes ``num_updates`` steps; returns the mean ``loss_actor`` and ``loss_qvalue``
-        (device tensors, not synced)."""
-        bs = self.batch_size
-        batch = replay_buffer.sample(num_updates * bs).reshape(num_updates, bs)
+        """Takes ``num_updates`` steps, each on ``real_batch`` transitions of ``real`` and the
+        rest of its batch from ``replay_buffer`` (:func:`draw_batches`); returns the mean
+        ``loss_actor`` and ``loss_qvalue`` (device tensors, not synced)."""
+        batch = draw_batches(replay_buffer, num_updates, self.batch_size, real, real_batch)
         if self.fused is not None:
             batches = SACBatch.from_tensordict(batch, self.obs_keys, self.action_key)
             if self.features is not None:

@@ -19,7 +19,15 @@ from torchrl.modules import ProbabilisticActor
 
 from iwvi.config import RunConfig
 from iwvi.data.validate import validate_dataset
-from iwvi.envs import LearnedBAMDP, SimulatedReward, SimulationBAMDPEnv, offline_state_bound
+from iwvi.envs import (
+    LearnedBAMDP,
+    SimulatedReward,
+    SimulationBAMDPEnv,
+    offline_starts,
+    offline_state_bound,
+    offline_transitions,
+    prefix_beliefs,
+)
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.belief import BeliefUpdater
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
@@ -237,14 +245,34 @@ class RunContext:
         env = self.simulation_env(state, config.episodes, task_assignment=tasks)
         return ObjectiveEstimator(env, self.config.gamma, seed=config.seed + self.config.seed)
 
+    def planning_env(self, state: RunState) -> tuple[SimulationBAMDPEnv, TensorDictBase | None]:
+        """The planner's penalised simulation BAMDP (``config.sim``: episodes from the initial
+        law, or rollouts branched from the training tasks' offline states with their prefix
+        beliefs, truncated after ``sim.rollout_length`` steps) and, with ``sac.real_ratio``,
+        the real transitions of SAC's batches (:func:`~iwvi.envs.offline_transitions`)."""
+        sim, sac = self.config.sim, self.config.sac
+        belief = self.belief(state)
+        data, real = state.train_data, None
+        if sac.real_ratio > 0:
+            real = offline_transitions(self.family, data, prefix_beliefs(belief, data))
+        env = SimulationBAMDPEnv(
+            self.learned_bamdp(state, belief),
+            batch_size=[sac.num_envs or 1],
+            reward=self.simulated_reward(state),
+            device=self.device,
+            starts=offline_starts(belief, data) if sim.branched else None,
+            rollout_length=sim.rollout_length,
+        )
+        return env, real
+
     def default_planner(
         self, state: RunState, init_state: dict | None, seed: int, log_prefix: str = "sac"
     ) -> SACPlanner:
-        """SAC of ``config.sac`` in the penalised simulation BAMDP, warm-started from
-        ``init_state`` (``sac.warm_start`` says what is copied) and, with
-        ``sac.check_every``, returning its best iterate by J."""
+        """SAC of ``config.sac`` in :meth:`planning_env`, warm-started from ``init_state``
+        (``sac.warm_start`` says what is copied) and, with ``sac.check_every``, returning its
+        best iterate by J (full-horizon episodes from the initial law)."""
         sac = self.config.sac
-        env = self.simulation_env(state, sac.num_envs or 1)
+        env, real = self.planning_env(state)
         objective = self.objective(state) if sac.check_every else None
         planner = SACPlanner(
             env,
@@ -256,6 +284,7 @@ class RunContext:
             gamma=self.config.gamma,
             seed=seed,
             update_threads=self.threads.update,
+            real_transitions=real,
         )
         if init_state is not None:
             planner.warm_start(init_state)
