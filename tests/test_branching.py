@@ -38,7 +38,7 @@ def offline():
 
 
 def test_a_branched_start_carries_the_belief_of_its_offline_prefix(offline):
-    family, data, belief, bamdp = offline
+    _, data, belief, bamdp = offline
     starts = offline_starts(belief, data)
     env = SimulationBAMDPEnv(bamdp, batch_size=[64], starts=starts, rollout_length=3)
     env.set_seed(0)
@@ -67,7 +67,7 @@ def test_a_branched_start_carries_the_belief_of_its_offline_prefix(offline):
 
 
 def test_branched_rollouts_truncate_after_their_length(offline):
-    family, data, belief, bamdp = offline
+    _, data, belief, bamdp = offline
     env = SimulationBAMDPEnv(
         bamdp, batch_size=[8], starts=offline_starts(belief, data), rollout_length=4
     )
@@ -106,9 +106,9 @@ def test_the_real_ratio_batch_holds_the_stated_fraction(ratio):
 
 
 def test_a_real_ratio_without_real_transitions_is_a_named_error(offline):
-    family, data, belief, bamdp = offline
+    bamdp = offline[-1]
     env = SimulationBAMDPEnv(bamdp, batch_size=[2])
-    with pytest.raises(ValueError, match="real_ratio=0.5 needs real_transitions"):
+    with pytest.raises(ValueError, match=r"real_ratio=0\.5 needs real_transitions"):
         SACPlanner(env, SACConfig(hidden=(8,), real_ratio=0.5), obs_keys=["observation"])
     with pytest.raises(ValueError, match="real_ratio"):
         SACConfig(batch_size=4, real_ratio=0.9)  # no simulated transition left
