@@ -54,7 +54,7 @@ bench: $(STAMP)
 # thread each). A finished run resumes from its checkpoint and returns at once, so a rerun
 # only does what is missing. Runs recorded in results/ whose run dirs are gone can be left
 # out: make table1 TABLE1_TASKS=pendulum TABLE1_SEEDS=0,1,3. Other launchers:
-# docs/performance.md, "Sweeps".
+# docs/how-to/sweeps.md.
 # PRESET=paper makes it at the paper's settings (run dirs runs/joint/paper/<task>/seed<k>).
 TABLE1_TASKS ?= pendulum,cartpole
 TABLE1_SEEDS ?= 0,1,2,3,4

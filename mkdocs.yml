@@ -29,8 +29,18 @@ nav:
   - Design:
       - Architecture: architecture.md
       - Deviations from the paper: deviations.md
+  - How-to:
+      - Sweeps on one machine or a Ray cluster: how-to/sweeps.md
   - Results:
-      - Results: results.md
+      - Results at a glance: results.md
+      - Table 1 at each preset: results/table1.md
+      - Policy evaluation: results/policy-evaluation.md
+      - Covariate shift: results/covariate-shift.md
+      - The MM test and more outer iterations: results/mm-test.md
+      - HalfCheetah and its ablations: results/halfcheetah.md
+      - Peers: results/peers.md
+      - Model studies: results/model-studies.md
+      - Archive: results/archive.md
       - Performance: performance.md
   - API reference:
       - iwvi.tasks: reference/tasks.md

@@ -1,26 +1,27 @@
-"""Collects finished runs into results/ and the generated tables of docs/results.md.
+"""Collects finished runs into ``results/<study>/<task>/`` and writes the results pages.
 
 First it copies every finished run under ``<runs>`` into ``results/`` (without the per-epoch
-learning curves), by *study*: ``default`` (``preset=default``: run_dir
-``runs/<name>/<task>/seed<k>``), ``paper`` (``preset=paper``: ``runs/<name>/paper/<task>/seed<k>``)
-or a covariate-shift regime ``shift_*`` (``recipes/config/shift/``):
-``<runs>/joint[/<study>]/<task>/seed<k>/results.json`` (two-stage = iteration 1, joint = the
-last, paired on the same evaluation tasks) to ``results/<study>/<task>/joint_seed<k>.json``;
-``<runs>/bounds[/paper]/<task>/seed<k>/bounds.json`` (the oracle, recipes/bounds.py) to
-``results[/paper]/<task>/bounds_seed<k>.json`` (a study without its own uses ``results/<task>``'s);
-``<runs>/policy_evaluation[/<study>]/pendulum/seed<k>`` (Sect. V-A) to
-``results/<study>/pendulum/policy_evaluation_seed<k>.json``; each offline-RL peer of a run
-(``recipes/baselines.py``, ``<run_dir>/peers/<algo>-<context>/results.json``) to
-``results/<study>/<task>/peer-<algo>-<context>_seed<k>.json``, beside the run it pairs with. The runs in
-``results/superseded/<task>/`` were made before the monotone MM loop; they are reported last.
+learning curves), by *study*: the run directory ``<runs>/<kind>/<study>/<task>/seed<k>``
+(``preset=paper``: ``paper``; a covariate-shift regime: ``shift_*``; an ablation:
+``ablation_*``; any other folder the same way) goes to ``results/<study>/<task>/``, and one
+that names no study, ``<runs>/<kind>/<task>/seed<k>``, to ``results/default/<task>/`` (the
+oracle's, ``bounds``, to ``results/oracle/<task>/``, which every study without its own reads).
+Kinds: ``joint`` (``results.json`` as ``joint_seed<k>.json``: two-stage = iteration 1, joint =
+the one the run returned, paired on the same evaluation tasks), ``bounds``
+(``bounds_seed<k>.json``, recipes/bounds.py) and ``policy_evaluation`` (Sect. V-A); each
+offline-RL peer of a joint run (``recipes/baselines.py``, ``<run_dir>/peers/<algo>-<context>/``)
+to ``results/<study>/<task>/peer-<algo>-<context>_seed<k>.json``, beside the run it pairs with.
+Runs that later runs replace live in ``results/archive/<study>/<task>/``, each study with a
+``README.md`` that says what they were; nothing collects into it.
 
-The tables are made from ``results/`` (runs recorded there earlier count even when their run
-directories are gone). It copies the paper's figures from the seed-0 runs to ``docs/figures/``,
-draws the plain model's error where the two-stage policy goes (every study, from ``results/``)
-as ``docs/figures/two_stage_return_error.png`` and rewrites docs/results.md between the
-``<!-- generated:begin/end -->`` markers, and the README's short results table between its
-``<!-- results:begin/end -->`` markers (``--readme``; by default only when ``--doc`` is the
-checkout's own docs/results.md).
+Then it writes every page of ``reporting.pages.PAGES`` (docs/results.md and docs/results/*.md)
+between its ``<!-- generated:begin NAME -->`` / ``<!-- generated:end NAME -->`` markers, from
+``results/`` alone (runs recorded there earlier count even when their run directories are
+gone): the tables, the front page's plots (``docs/figures/gap_closed.png``,
+``planning_curves.png``), the plain model's error where the two-stage policy goes
+(``two_stage_return_error.png``) and the paper's figures, copied from the seed-0 runs; and the
+README's short results table between its ``<!-- results:begin/end -->`` markers (``--readme``;
+by default only when ``--docs`` is the checkout's own docs/).
 
     python recipes/report.py                # from ./runs
     python recipes/report.py --runs /elsewhere/runs
@@ -43,19 +44,20 @@ from reporting.figures import (
 from reporting.joint_tables import (
     commit_cell,
     iteration_table,
-    joint_studies,
     joint_table,
     mm_cell,
     seed_row,
     seed_verdict,
 )
-from reporting.layout import REPO, oracle, recorded_runs, shift_regimes
+from reporting.layout import REPO, oracle, recorded_runs, run_studies, shift_regimes
 from reporting.numbers import fmt, mean_se, verdict
+from reporting.pages import PAGES, Context
 from reporting.peer_tables import collect_peers, peer_studies
 from reporting.policy_tables import error_cut, policy_evaluation, policy_table
 from reporting.readme_table import readme_table
 
 __all__ = [
+    "PAGES",
     "RETURN_ERROR_FIGURE",
     "collect",
     "collect_peers",
@@ -65,7 +67,6 @@ __all__ = [
     "figures_of",
     "fmt",
     "iteration_table",
-    "joint_studies",
     "joint_table",
     "main",
     "mean_se",
@@ -81,24 +82,38 @@ __all__ = [
     "seed_row",
     "seed_verdict",
     "verdict",
+    "write_pages",
     "write_section",
 ]
 
-BEGIN, END = "<!-- generated:begin -->", "<!-- generated:end -->"
+BEGIN, END = "<!-- generated:begin {} -->", "<!-- generated:end {} -->"
 README_BEGIN, README_END = "<!-- results:begin -->", "<!-- results:end -->"
 
 
-def write_section(doc: Path, lines: list[str], begin: str = BEGIN, end: str = END) -> None:
+def write_section(
+    doc: Path, lines: list[str], begin: str, end: str, title: str = "Results"
+) -> None:
     """Replaces the generated section of ``doc`` between ``begin`` and ``end`` (appends one
-    if the markers are absent)."""
-    text = doc.read_text() if doc.exists() else "# Results\n"
+    if the markers are absent; a missing ``doc`` starts as ``# <title>``)."""
+    text = doc.read_text() if doc.exists() else f"# {title}\n"
     block = "\n".join([begin, *lines, end])
     if begin in text and end in text:
         head, rest = text.split(begin, 1)
         text = head + block + rest.split(end, 1)[1]
     else:
         text = text.rstrip("\n") + "\n\n" + block + "\n"
+    doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(text)
+
+
+def write_pages(results: Path, docs: Path) -> list[Path]:
+    """Writes every generated block of every page of :data:`PAGES` under ``docs``."""
+    ctx = Context(results=results, figures=docs / "figures")
+    for name, page in PAGES.items():
+        for block, make in page.blocks.items():
+            lines = make(ctx)
+            write_section(docs / name, lines, BEGIN.format(block), END.format(block), page.title)
+    return [docs / name for name in PAGES]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -107,13 +122,13 @@ def main(argv: list[str] | None = None) -> None:
         "--runs", type=Path, nargs="+", default=[REPO / "runs"], help="one or more runs folders"
     )
     parser.add_argument("--results", type=Path, default=REPO / "results")
-    parser.add_argument("--doc", type=Path, default=REPO / "docs" / "results.md")
+    parser.add_argument("--docs", type=Path, default=REPO / "docs", help="the docs folder")
     parser.add_argument(
         "--readme",
         type=Path,
         default=None,
         help="where the short results table goes (default: the checkout's README.md when "
-        "--doc is the checkout's docs/results.md; otherwise none)",
+        "--docs is the checkout's docs/; otherwise none)",
     )
     args = parser.parse_args(argv)
     for runs in args.runs:
@@ -121,20 +136,17 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"--runs {runs}: not a directory")
     for runs in args.runs:
         collect(runs, args.results)
-        collect_peers(runs, args.results, ["", "paper", *shift_regimes(runs / "joint")])
-    lines = joint_studies(args.results)
-    lines += peer_studies(args.results)
-    lines += policy_evaluation(args.results)
-    recorded = tuple(shift_regimes(args.results))
-    lines += copy_figures(args.runs, args.doc.parent / "figures", recorded)
-    lines += return_error_figure(args.results, args.doc.parent / "figures")
-    write_section(args.doc, lines)
+        collect_peers(runs, args.results, ["", *run_studies(runs / "joint")])
+    figures = args.docs / "figures"
+    copied = copy_figures(args.runs, figures, tuple(shift_regimes(args.results)))
+    return_error_figure(args.results, figures)
+    pages = write_pages(args.results, args.docs)
     readme = args.readme
-    if readme is None and args.doc.resolve() == (REPO / "docs" / "results.md").resolve():
+    if readme is None and args.docs.resolve() == (REPO / "docs").resolve():
         readme = REPO / "README.md"
     if readme is not None:
         write_section(readme, readme_table(args.results), README_BEGIN, README_END)
-    print("\n".join(lines))
+    print("\n".join([*copied, *(f"wrote {p}" for p in pages)]))
 
 
 if __name__ == "__main__":

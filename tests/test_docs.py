@@ -1,4 +1,5 @@
-"""The documentation's examples run: every ```python block of docs/tutorials/*.md.
+"""The documentation's examples run (every ```python block of docs/tutorials/*.md) and the
+site builds strict.
 
 Each page's blocks run in order in one namespace (a page is one script read top to bottom),
 in a fresh working directory, so the files a tutorial writes land in ``tmp_path``. The
@@ -11,6 +12,8 @@ from __future__ import annotations
 
 import os
 import re
+import subprocess
+import sys
 import warnings
 from pathlib import Path
 
@@ -79,3 +82,21 @@ def test_every_module_is_in_the_api_reference():
     text = "\n".join(p.read_text() for p in (DOCS / "reference").glob("*.md"))
     documented = set(re.findall(r"^::: (iwvi[\w.]*)", text, flags=re.M))
     assert sorted(modules - documented) == []
+
+
+@pytest.mark.slow
+def test_the_docs_build_strict(tmp_path):
+    """``mkdocs build --strict`` (what ``make docs`` runs): no broken link, anchor or reference."""
+    mkdocs = Path(sys.executable).parent / "mkdocs"
+    if not mkdocs.exists():
+        pytest.skip("the docs extra is not installed (make docs installs it)")
+    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    done = subprocess.run(
+        [str(mkdocs), "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-4000:]

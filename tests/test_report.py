@@ -1,5 +1,7 @@
 import importlib.util
 import json
+import re
+import shutil
 import sys
 from pathlib import Path
 
@@ -15,6 +17,12 @@ def report():
     sys.modules["report"] = module
     spec.loader.exec_module(module)
     return module
+
+
+def _pages(docs: Path) -> str:
+    """Every results page the report wrote under ``docs``, front page first."""
+    pages = [docs / "results.md", *sorted((docs / "results").glob("*.md"))]
+    return "\n".join(p.read_text() for p in pages if p.exists())
 
 
 def _run(two, joint, paired, random=-80.0, stderr=0.1):
@@ -45,14 +53,16 @@ def test_table_is_aggregated_over_seeds_and_text_around_it_is_kept(report, tmp_p
     (runs / "bounds" / "pendulum" / "seed0" / "bounds.json").write_text(
         '{"oracle": {"mean": -5.0}}'
     )
-    doc = tmp_path / "results.md"
+    doc = tmp_path / "results" / "table1.md"
+    doc.parent.mkdir()
     doc.write_text(
-        "# Results\n\nwritten by hand\n\n<!-- generated:begin -->\nold\n"
-        "<!-- generated:end -->\n\nanalysis by hand\n"
+        "# Table 1\n\nwritten by hand\n\n<!-- generated:begin tables -->\nold\n"
+        "<!-- generated:end tables -->\n\nanalysis by hand\n"
     )
-    report.main(["--runs", str(runs), "--results", str(tmp_path / "res"), "--doc", str(doc)])
+    report.main(["--runs", str(runs), "--results", str(tmp_path / "res"), "--docs", str(tmp_path)])
     text = doc.read_text()
     assert "written by hand" in text and "analysis by hand" in text and "\nold\n" not in text
+    assert text.count("<!-- generated:begin tables -->") == 1
     row = next(line for line in text.splitlines() if line.startswith("| pendulum | 2 |"))
     # means over the two finished seeds; s.e. of (-70, -60) is 5
     assert "−65.00 ± 5.00" in row and "−15.00 ± 5.00" in row and "50.00 ± 10.00" in row
@@ -64,7 +74,7 @@ def test_table_is_aggregated_over_seeds_and_text_around_it_is_kept(report, tmp_p
     assert "curves" not in saved and saved["joint_return"] == -20.0
     assert not (tmp_path / "res" / "default" / "pendulum" / "joint_seed2.json").exists()
     assert not (tmp_path / "res" / "pendulum" / "joint_seed1.json").exists()
-    assert "superseded" not in text  # no runs from before the MM loop here
+    assert "archive" not in (tmp_path / "res").iterdir().__next__().name  # nothing archived
 
 
 def test_missing_runs_dir_is_named(report, tmp_path):
@@ -75,7 +85,7 @@ def test_missing_runs_dir_is_named(report, tmp_path):
 def test_runs_recorded_earlier_count_when_their_run_dirs_are_gone(report, tmp_path):
     runs, results = tmp_path / "runs", tmp_path / "res"
     _write(runs / "joint" / "cartpole" / "seed0", _run(-30.0, -20.0, 10.0))
-    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(tmp_path / "a.md")])
+    report.main(["--runs", str(runs), "--results", str(results), "--docs", str(tmp_path)])
     # a later session: seed 0's run dir is gone, seed 1 is new; a reduced-budget record
     # (joint_sac20k_seed0.json) is not a Table 1 seed
     (runs / "joint" / "cartpole" / "seed0" / "results.json").unlink()
@@ -84,8 +94,8 @@ def test_runs_recorded_earlier_count_when_their_run_dirs_are_gone(report, tmp_pa
         json.dumps(_run(0.0, 0.0, 0.0))
     )
     doc = tmp_path / "b.md"
-    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
-    row = next(line for line in doc.read_text().splitlines() if line.startswith("| cartpole |"))
+    report.main(["--runs", str(runs), "--results", str(results), "--docs", str(doc.parent)])
+    row = next(line for line in _pages(doc.parent).splitlines() if line.startswith("| cartpole |"))
     assert (
         row.startswith("| cartpole | 2 |") and "−40.00 ± 10.00" in row and "−30.00 ± 10.00" in row
     )
@@ -198,13 +208,14 @@ def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_pat
     _write(runs / "joint" / "previous" / "cartpole" / "seed0", _run(0.0, 0.0, 0.0))  # no regime
     _write(runs / "policy_evaluation" / "paper" / "pendulum" / "seed2", _policy_run(3.0, 2.0))
     _write(runs / "policy_evaluation" / "shift_a0.3" / "pendulum" / "seed0", _policy_run(5.0, 1.0))
-    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
+    report.main(["--runs", str(runs), "--results", str(results), "--docs", str(doc.parent)])
     assert (results / "paper" / "pendulum" / "joint_seed3.json").exists()
     assert (results / "shift_a0.3" / "cartpole" / "joint_seed1.json").exists()
     assert (results / "paper" / "pendulum" / "policy_evaluation_seed2.json").exists()
     assert (results / "shift_a0.3" / "pendulum" / "policy_evaluation_seed0.json").exists()
-    assert not (results / "previous").exists()
-    text = doc.read_text()
+    # any study folder of the runs is collected under its name, and is no shift regime
+    assert (results / "previous" / "cartpole" / "joint_seed0.json").exists()
+    text = _pages(doc.parent)
     default = "\n".join(_section(text, "### Table 1, preset=default"))
     assert "| pendulum | 1 |" in default and "−54.00" not in default
     paper = "\n".join(_section(text, "### Table 1, preset=paper"))
@@ -217,7 +228,7 @@ def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_pat
     assert "| pendulum |" not in shift  # a regime lists only the tasks it was run on
     assert "### Covariate shift, regime `previous`" not in text
     # the policy evaluation: preset=default not run yet, then paper, then the regime
-    policy = _section(text, "## Policy evaluation (generated)")
+    policy = (doc.parent / "results" / "policy-evaluation.md").read_text().splitlines()
     assert policy.index("### Policy evaluation, preset=paper") < policy.index(
         "### Policy evaluation, regime `shift_a0.3`"
     )
@@ -228,58 +239,35 @@ def test_paper_preset_and_shift_regime_runs_get_their_own_tables(report, tmp_pat
     assert "| 0 | 5.00 | 1.00 | 6.00 / 2.00 | — | — |" in policy
 
 
-def test_runs_from_before_the_mm_loop_are_reported_last_as_superseded(report, tmp_path):
-    runs, results, doc = tmp_path / "runs", tmp_path / "res", tmp_path / "r.md"
+def _archive(results: Path, study: str, title: str, note: str) -> Path:
+    folder = results / "archive" / study
+    (folder / "pendulum").mkdir(parents=True)
+    (folder / "README.md").write_text(f"# {title}\n\n{note}\nstill the note.\n\nMore.\n")
+    return folder / "pendulum"
+
+
+def test_archived_runs_are_reported_on_the_archive_page_only(report, tmp_path):
+    runs, results = tmp_path / "runs", tmp_path / "res"
     _write(runs / "joint" / "pendulum" / "seed1", _run(-10.0, -9.0, 1.0))  # a current run
-    for seed, paired in ((0, -2.0), (3, -0.5)):  # recorded before the MM loop
-        path = results / "superseded" / "pendulum" / f"joint_seed{seed}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(_run(-10.0, -10.0 + paired, paired)))
-    (results / "superseded" / "pendulum" / "policy_evaluation_seed0.json").write_text(
-        json.dumps(_policy_run(7.0, 8.0))
+    old = _archive(results, "before_x", "Before the x loop", "Made before the x loop.")
+    for seed, paired in ((0, -2.0), (3, -0.5)):
+        (old / f"joint_seed{seed}.json").write_text(json.dumps(_run(-10.0, -10.0 + paired, paired)))
+    (old / "policy_evaluation_seed0.json").write_text(json.dumps(_policy_run(7.0, 8.0)))
+    report.main(["--runs", str(runs), "--results", str(results), "--docs", str(tmp_path)])
+    current = "\n".join(
+        (tmp_path / "results" / p).read_text() for p in ("table1.md", "policy-evaluation.md")
     )
-    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
-    text = doc.read_text()
-    current = "\n".join(_section(text, "### Table 1, preset=default"))
-    assert "| pendulum | 1 |" in current and "−2.00" not in current
-    heading = "### Table 1, preset=default before the monotone MM loop (superseded)"
-    old = _section(text, heading)
-    assert old[1].startswith("Superseded: made at the defaults of b9dc89a")
-    assert any(line.startswith("| pendulum | 2 |") for line in old)
-    assert text.index("### Table 1, preset=paper") < text.index(heading)
-    policy = _section(text, "## Policy evaluation (generated)")
-    default = policy.index("### Policy evaluation, preset=default")
-    assert policy[default + 2].startswith("Not run yet")
-    assert (
-        "| 0 | 7.00 | 8.00 | 8.00 / 9.00 | — | — |"
-        in policy[
-            policy.index(
-                "### Policy evaluation, preset=default before the monotone MM loop (superseded)"
-            ) :
-        ]
+    assert "| pendulum | 1 |" in current and "−2.00" not in current and "7.00" not in current
+    archive = (tmp_path / "results" / "archive.md").read_text()
+    table = _section(archive, "### Table 1, Before the x loop")
+    # the note is the README's first paragraph, one line
+    assert table[1] == "Made before the x loop. still the note."
+    assert any(line.startswith("| pendulum | 2 |") for line in table)
+    assert "| 0 | 7.00 | 8.00 | 8.00 / 9.00 | — | — |" in "\n".join(
+        _section(archive, "### Policy evaluation, Before the x loop")
     )
-
-
-def test_runs_of_the_previous_paper_preset_get_a_table_after_the_current_one(report, tmp_path):
-    runs, results, doc = tmp_path / "runs", tmp_path / "res", tmp_path / "r.md"
-    _write(runs / "joint" / "paper" / "pendulum" / "seed0", _run(-70.0, -20.0, 50.0))
-    old = results / "paper_previous" / "pendulum"
-    old.mkdir(parents=True)
-    (old / "joint_seed0.json").write_text(json.dumps(_run(-78.0, -12.0, 66.0)))
-    (old / "policy_evaluation_seed0.json").write_text(json.dumps(_policy_run(40.0, 18.0)))
-    report.main(["--runs", str(runs), "--results", str(results), "--doc", str(doc)])
-    text = doc.read_text()
-    current = "\n".join(_section(text, "### Table 1, preset=paper"))
-    assert "+50.00 ± 0.10" in current and "+66.00" not in current
-    previous = _section(text, "### Table 1, the previous preset=paper")
-    assert previous[1].startswith("Previous preset=paper: made before 80215ee")
-    assert any(line.startswith("| pendulum | 0 | −78.00 | −12.00 | +66.00") for line in previous)
-    assert text.index("### Table 1, preset=paper") < text.index(
-        "### Table 1, the previous preset=paper"
-    )
-    policy = _section(text, "## Policy evaluation (generated)")
-    at = policy.index("### Policy evaluation, the previous preset=paper")
-    assert "| 0 | 40.00 | 18.00 |" in "\n".join(policy[at:])
+    # nothing is collected into the archive
+    assert not (results / "archive" / "before_x" / "pendulum" / "joint_seed1.json").exists()
 
 
 def test_the_policy_table_pairs_the_two_errors_per_task(report, tmp_path):
@@ -296,10 +284,10 @@ def test_the_policy_table_pairs_the_two_errors_per_task(report, tmp_path):
 
 
 def test_studies_without_results_say_not_run_yet(report, tmp_path):
-    lines = report.joint_studies(tmp_path) + report.policy_evaluation(tmp_path)
+    lines = report.joint_table(tmp_path, "paper", "### t") + report.policy_evaluation(tmp_path)
     not_run = [line for line in lines if line.startswith("Not run yet")]
-    # Table 1 at both presets, HalfCheetah, the covariate shift, policy evaluation at both presets
-    assert len(not_run) == 6
+    # Table 1 at preset=paper, policy evaluation at both presets
+    assert len(not_run) == 3
     assert "Not run yet (no `results/paper/<task>/joint_seed<k>.json`)." in not_run
 
 
@@ -344,7 +332,7 @@ def test_oracle_is_the_mean_over_its_seeds(report, tmp_path):
             json.dumps(bounds)
         )
     report.collect(runs, results)
-    assert sorted(p.name for p in (results / "pendulum").glob("bounds_*")) == [
+    assert sorted(p.name for p in (results / "oracle" / "pendulum").glob("bounds_*")) == [
         "bounds_seed0.json",
         "bounds_seed1.json",
         "bounds_seed2.json",
@@ -367,14 +355,18 @@ def test_oracle_is_the_mean_over_its_seeds(report, tmp_path):
 
 def test_runs_of_another_family_variant_get_no_shared_oracle(report, tmp_path):
     results = tmp_path / "res"
-    (results / "cartpole").mkdir(parents=True)
-    (results / "cartpole" / "bounds_seed0.json").write_text('{"oracle": {"mean": -20.0}}')
+    (results / "oracle" / "cartpole").mkdir(parents=True)
+    (results / "oracle" / "cartpole" / "bounds_seed0.json").write_text(
+        '{"oracle": {"mean": -20.0}}'
+    )
     for task, variant in (("cartpole", "authors"), ("pendulum", "authors")):
         run = _run(-30.0, -25.0, 5.0) | {"provenance": {"config": {"variant": variant}}}
         (results / "paper" / task).mkdir(parents=True)
         (results / "paper" / task / "joint_seed0.json").write_text(json.dumps(run))
-    (results / "pendulum").mkdir()
-    (results / "pendulum" / "bounds_seed0.json").write_text('{"oracle": {"mean": -10.0}}')
+    (results / "oracle" / "pendulum").mkdir(parents=True)
+    (results / "oracle" / "pendulum" / "bounds_seed0.json").write_text(
+        '{"oracle": {"mean": -10.0}}'
+    )
     rows = {
         task: next(
             line
@@ -510,12 +502,16 @@ def test_runs_in_several_folders_are_reported_together(report, tmp_path):
         _write(run_dir, _run(-78.0, -12.0 - seed, 66.0))
         (run_dir / "figures").mkdir()
         (run_dir / "figures" / "it2_evaluation_trajectories.png").write_bytes(f"{seed}".encode())
-    report.main(["--runs", str(first), str(second), "--results", str(results), "--doc", str(doc)])
+    report.main(
+        ["--runs", str(first), str(second), "--results", str(results), "--docs", str(doc.parent)]
+    )
     assert {p.name for p in (results / "paper" / "pendulum").iterdir()} == {
         "joint_seed0.json",
         "joint_seed1.json",
     }
-    assert "| pendulum | 2 |" in "\n".join(_section(doc.read_text(), "### Table 1, preset=paper"))
+    assert "| pendulum | 2 |" in "\n".join(
+        _section(_pages(doc.parent), "### Table 1, preset=paper")
+    )
     # the figure comes from the lowest finished seed over both folders, whichever is first
     (figures / "fig7_joint_trajectories_paper.png").unlink(missing_ok=True)
     report.copy_figures([first, second], figures)
@@ -543,8 +539,10 @@ def test_runs_of_more_than_two_iterations_get_a_row_per_iteration(report, tmp_pa
         path = results / "shift_x" / "cartpole" / f"joint_seed{seed}.json"
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(result))
-    (results / "cartpole").mkdir()
-    (results / "cartpole" / "bounds_seed0.json").write_text(json.dumps({"oracle": {"mean": -20.0}}))
+    (results / "oracle" / "cartpole").mkdir(parents=True)
+    (results / "oracle" / "cartpole" / "bounds_seed0.json").write_text(
+        json.dumps({"oracle": {"mean": -20.0}})
+    )
     lines = report.joint_table(results, "shift_x", "### t", tasks=("cartpole",))
     rows = lines[lines.index("Per outer iteration (runs with `joint.outer_iterations` > 2):") :]
     cells = [line.split(" | ") for line in rows if line.startswith("| cartpole | ")]
@@ -614,9 +612,11 @@ def test_peers_are_collected_beside_their_run_and_paired_with_joint(report, tmp_
         _peer([5.0] * 3, [0.0] * 3),
     )
     doc = tmp_path / "results.md"
-    report.main(["--runs", str(runs), "--results", str(tmp_path / "res"), "--doc", str(doc)])
+    report.main(
+        ["--runs", str(runs), "--results", str(tmp_path / "res"), "--docs", str(doc.parent)]
+    )
     assert (tmp_path / "res" / "default" / "halfcheetah" / "peer-td3bc-none_seed1.json").is_file()
-    lines = doc.read_text().splitlines()
+    lines = _pages(doc.parent).splitlines()
     row = next(line for line in lines if line.startswith("| `td3bc-none` | 2 |"))
     # returns 32 and 0: 16 ± 16; joint − peer: seed 0 −20 (worse), seed 1 +1 ± 1 (tie)
     assert (
@@ -656,3 +656,183 @@ def test_the_readme_table_is_generated_between_its_markers(report, tmp_path):
     # random −22, two-stage 0, joint 12 and 1 (6.5 ± 5.5): seed 0 better, seed 1 +1 ± 1 a tie
     assert "| −22.00 | 0.00 ± 0.00 | 6.50 ± 5.50 | 1 / 1 / 0 | 32.00 (`iql-none`) | — |" in row
     assert len([line for line in text.splitlines() if line.startswith("| [")]) == 1
+
+
+# --- the committed results pages against results/ -------------------------------------------
+
+DOCS = REPO / "docs"
+_BLOCK_RE = re.compile(r"<!-- generated:begin (\S+) -->\n(.*?)<!-- generated:end \1 -->", re.DOTALL)
+
+
+@pytest.fixture(scope="module")
+def regenerated(report, tmp_path_factory):
+    """The results pages, the README and the plots as recipes/report.py writes them from the
+    committed results/ (no runs folder), into a copy of docs/."""
+    tmp = tmp_path_factory.mktemp("regenerated")
+    shutil.copytree(DOCS, tmp / "docs", ignore=shutil.ignore_patterns("reference", "tutorials"))
+    shutil.copy(REPO / "README.md", tmp / "README.md")
+    (tmp / "runs").mkdir()
+    before = sorted(p.relative_to(REPO) for p in (REPO / "results").rglob("*"))
+    report.main(
+        [
+            "--runs",
+            str(tmp / "runs"),
+            "--results",
+            str(REPO / "results"),
+            "--docs",
+            str(tmp / "docs"),
+            "--readme",
+            str(tmp / "README.md"),
+        ]
+    )
+    assert sorted(p.relative_to(REPO) for p in (REPO / "results").rglob("*")) == before
+    return tmp
+
+
+def _current_pages(report) -> list[Path]:
+    return [DOCS / name for name in report.PAGES if name != "results/archive.md"]
+
+
+def test_every_results_page_is_what_the_report_writes_from_results(report, regenerated):
+    for name in report.PAGES:
+        assert (regenerated / "docs" / name).read_text() == (DOCS / name).read_text(), name
+    assert (regenerated / "README.md").read_text() == (REPO / "README.md").read_text()
+    for figure in ("gap_closed.png", "planning_curves.png", report.RETURN_ERROR_FIGURE):
+        fresh = (regenerated / "docs" / "figures" / figure).read_bytes()
+        assert fresh == (DOCS / "figures" / figure).read_bytes(), figure
+
+
+def _table_rows(text: str, first_column: str) -> list[list[str]]:
+    """The cells of the table whose header starts with ``| <first_column> |``."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"| {first_column} |"))
+    rows = []
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    return rows
+
+
+def test_the_mujoco_table_s_numbers_and_the_oracle_each_gap_uses(report):
+    """The HalfCheetah rows of preset=default, recomputed from results/: the returns, the
+    paired difference, and each gap against the seed's own oracle where it has one."""
+    from reporting.numbers import fmt, joint_return, paired, two_stage_return
+
+    results = REPO / "results"
+    page = (DOCS / "results" / "halfcheetah.md").read_text()
+    rows = [r for r in _table_rows(page, "run") if r[0] == "`preset=default`"]
+    runs = dict(report.recorded_runs(results / "default", "halfcheetah", "joint"))
+    oracles = {
+        s: b["oracle"]["mean"]
+        for s, b in report.recorded_runs(results / "oracle", "halfcheetah", "bounds")
+    }
+    assert rows and len(rows) <= len(runs) and oracles
+    mean_oracle = sum(oracles.values()) / len(oracles)
+    uses = set()
+    for row in rows:
+        seed = int(row[1])
+        r = runs[seed]
+        assert row[2] == fmt(two_stage_return(r), signed=True)
+        assert row[3] == fmt(joint_return(r), signed=True)
+        assert row[4].startswith(fmt(*paired(r), signed=True))
+        top = oracles.get(seed, mean_oracle)
+        random_ = r["bounds"]["random"]["mean"]
+        gaps = [
+            fmt((v - random_) / (top - random_)) for v in (two_stage_return(r), joint_return(r))
+        ]
+        assert row[5] == " / ".join(gaps)
+        which = f"seed {seed}'s" if seed in oracles else f"mean of {len(oracles)}"
+        assert row[6] == f"{fmt(top)} ({which})"
+        uses.add(seed in oracles)
+    assert uses == {True, False}  # both kinds of oracle are in the table
+    summary = _table_rows(page, "task")[0]
+    assert summary[4] == f"**{fmt(*report.mean_se([joint_return(r) for r in runs.values()]))}**"
+
+
+_SUM = re.compile(r"(−?\d+\.\d\d) \+ (−?\d+\.\d\d) = (−?\d+\.\d\d)")
+
+
+def test_the_mm_step_s_model_and_policy_halves_sum_to_the_iteration(report):
+    found = 0
+    for page in [*_current_pages(report), DOCS / "results" / "archive.md"]:
+        for model, policy, whole in _SUM.findall(page.read_text()):
+            a, b, c = (float(v.replace("−", "-")) for v in (model, policy, whole))
+            assert abs(a + b - c) <= 0.015, (page.name, model, policy, whole)
+            found += 1
+    assert found > 10
+    # and each MM-page row's halves are the recorded ones
+    mm = (DOCS / "results" / "mm-test.md").read_text()
+    rows = _table_rows(mm, "study")
+    assert rows
+    for study, task, seed, k, *_, cell in rows:
+        runs = dict(report.recorded_runs(REPO / "results" / study.strip("`"), task, "joint"))
+        assert cell == report.mm_cell(runs[int(seed)]["iterations"][k])
+
+
+_WORDS = re.compile(r"\b(superseded|issue|session)\b", re.IGNORECASE)
+
+
+def test_no_page_outside_the_archive_speaks_of_superseded_runs_issues_or_sessions():
+    pages = [p for p in DOCS.rglob("*.md") if p != DOCS / "results" / "archive.md"]
+    assert len(pages) > 10
+    hits = [
+        f"{p.relative_to(DOCS)}:{n}: {line.strip()}"
+        for p in pages
+        for n, line in enumerate(p.read_text().splitlines(), 1)
+        if _WORDS.search(line)
+    ]
+    assert hits == []
+
+
+def _prose(text: str) -> str:
+    """A page without its generated blocks, code blocks, indented commands and table rows."""
+    text = _BLOCK_RE.sub("", text)
+    text = re.sub(r"^```.*?^```", "", text, flags=re.MULTILINE | re.DOTALL)
+    return "\n".join(line for line in text.splitlines() if not line.startswith(("    ", "|")))
+
+
+_FIGURE = re.compile(r"[+−-]?\d+\.\d+")
+_HASH = re.compile(r"\b(?=[0-9a-f]*\d)(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}\b")
+
+
+def test_prose_quotes_only_figures_of_the_generated_tables_beside_it(report):
+    """A decimal figure in a current page's prose is one its own generated blocks print, and
+    no commit hash is outside a provenance column."""
+    for page in _current_pages(report):
+        text = page.read_text()
+        blocks = "\n".join(m.group(2) for m in _BLOCK_RE.finditer(text))
+        assert blocks, page.name
+        prose = _prose(text)
+        quoted = [f for f in _FIGURE.findall(prose) if f.lstrip("+−-") not in blocks]
+        assert quoted == [], page.name
+        assert _HASH.findall(prose) == [], page.name
+
+
+def test_every_figure_is_committed_and_shown_by_a_page():
+    texts = "\n".join(p.read_text() for p in DOCS.rglob("*.md"))
+    figures = sorted((DOCS / "figures").rglob("*.png"))
+    assert figures
+    unshown = [
+        str(f.relative_to(DOCS))
+        for f in figures
+        if f"figures/{f.relative_to(DOCS / 'figures').as_posix()}" not in texts
+    ]
+    assert unshown == []
+    for page in DOCS.rglob("*.md"):
+        for link in re.findall(r"\]\(((?:\.\./)?figures/[^)]+\.png)\)", page.read_text()):
+            assert (page.parent / link).resolve().is_file(), (page.name, link)
+
+
+def test_the_results_layout_is_study_then_task_with_one_archive():
+    results = REPO / "results"
+    tasks = {"pendulum", "cartpole", "halfcheetah"}
+    for study in (p for p in results.iterdir() if p.is_dir()):
+        children = {p.name for p in study.iterdir() if p.is_dir()}
+        if study.name == "archive":
+            for old in study.iterdir():
+                assert old.is_dir() and (old / "README.md").is_file(), old
+                assert {p.name for p in old.iterdir() if p.is_dir()} <= tasks, old
+            continue
+        assert study.name not in tasks and children and children <= tasks, study
+        assert not [p for p in study.iterdir() if p.is_file()], study

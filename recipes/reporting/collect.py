@@ -1,4 +1,4 @@
-"""Copies every finished run of a runs folder into ``results/``, by study (slim: no
+"""Copies every finished run of a runs folder into ``results/<study>/<task>/`` (slim: no
 per-epoch learning curves)."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import json
 from collections.abc import Callable
 from pathlib import Path
 
-from reporting.layout import COLLECTED_TASKS, DEFAULT, PE, seed_dirs, shift_regimes
+from reporting.layout import COLLECTED_TASKS, DEFAULT, ORACLE, PE, run_studies, seed_dirs
 
 __all__ = ["collect"]
 
@@ -23,29 +23,19 @@ def _copy_runs(src: Path, dest: Path, file: str, kind: str, done: Callable[[dict
 
 
 def collect(runs: Path, out_results: Path) -> None:
-    """Copies every finished run under ``runs`` into ``out_results`` (see the module doc)."""
-    # kind: (its file, its studies, tasks, whether a result is finished, where the runs of
-    # run dirs that name no study go: preset=default runs to results/default, the oracle to
-    # results/<task>, which every study without its own oracle reads)
+    """Copies every finished run under ``runs`` into ``out_results``: ``<runs>/<kind>[/<study>]/
+    <task>/seed<k>`` to ``<out_results>/<study>/<task>/<kind>_seed<k>.json``, for every study
+    folder the runs folder has (:func:`~reporting.layout.run_studies`)."""
+    # kind: (its file, tasks, whether a result is finished, where the runs of run dirs that
+    # name no study go: preset=default runs to results/default, the oracle to
+    # results/oracle, which every study without its own oracle reads)
     kinds = {
-        "joint": (
-            "results.json",
-            shift_regimes(runs / "joint"),
-            COLLECTED_TASKS,
-            _joint_done,
-            DEFAULT,
-        ),
-        "bounds": ("bounds.json", [], COLLECTED_TASKS, lambda r: True, ""),
-        PE: (
-            "results.json",
-            shift_regimes(runs / PE, (DEFAULT,)),
-            ("pendulum",),
-            _predicted,
-            DEFAULT,
-        ),
+        "joint": ("results.json", COLLECTED_TASKS, _joint_done, DEFAULT),
+        "bounds": ("bounds.json", COLLECTED_TASKS, lambda r: True, ORACLE),
+        PE: ("results.json", ("pendulum",), _predicted, DEFAULT),
     }
-    for kind, (file, regimes, tasks, done, unnamed) in kinds.items():
-        for study in ("", "paper", *regimes):
+    for kind, (file, tasks, done, unnamed) in kinds.items():
+        for study in ("", *run_studies(runs / kind)):
             for task in tasks:
                 src, dest = runs / kind / study / task, out_results / (study or unnamed) / task
                 _copy_runs(src, dest, file, kind, done)

@@ -8,15 +8,7 @@ import shutil
 from pathlib import Path
 
 from iwvi.evaluation.figures import plot_return_error_grid
-from reporting.layout import (
-    DEFAULT,
-    PAPER_PREVIOUS,
-    PE,
-    TASKS,
-    recorded_runs,
-    seed_dirs,
-    shift_regimes,
-)
+from reporting.layout import DEFAULT, PE, TASKS, recorded_runs, seed_dirs, shift_regimes
 
 __all__ = [
     "DEFAULT_FIGURES",
@@ -143,7 +135,7 @@ def return_error_panel(
     ]
     over = sum(gap > OVER_PREDICTED for gap in gaps)
     mae = sum(abs(gap) for gap in gaps) / len(gaps)
-    names = {DEFAULT: "preset=default", "paper": "preset=paper", PAPER_PREVIOUS: "previous paper"}
+    names = {DEFAULT: "preset=default", "paper": "preset=paper"}
     name = names.get(study, study)
     title = f"{name}, {task}: MAE {mae:.2f}\n{over} of {len(gaps)} over-predicted by > {OVER_PREDICTED:g}"
     return title, series
@@ -154,7 +146,7 @@ def return_error_figure(results: Path, dest: Path) -> list[str]:
     task (``iterations/1/return_error`` of ``results/<study>/<task>/joint_seed<k>.json``), one
     row of panels per task and one panel per study, as ``dest/two_stage_return_error.png``;
     its line for the figure list (none without such records)."""
-    studies = (DEFAULT, "paper", PAPER_PREVIOUS, *shift_regimes(results))
+    studies = (DEFAULT, "paper", *shift_regimes(results))
     rows = []
     for task in TASKS:
         panels = [

@@ -8,21 +8,7 @@ import math
 from collections.abc import Callable
 from pathlib import Path
 
-from reporting.layout import (
-    DEFAULT,
-    MUJOCO_TASKS,
-    PAPER,
-    PAPER_PREVIOUS,
-    PAPER_PREVIOUS_NOTE,
-    SHIFT,
-    SUPERSEDED,
-    SUPERSEDED_NOTE,
-    TASKS,
-    oracle,
-    paper_family,
-    recorded_runs,
-    shift_regimes,
-)
+from reporting.layout import PAPER, TASKS, oracle, paper_family, recorded_runs
 from reporting.numbers import (
     fmt,
     joint_return,
@@ -42,7 +28,6 @@ __all__ = [
     "header",
     "iteration_minutes",
     "iteration_table",
-    "joint_studies",
     "joint_table",
     "kept_previous_policy",
     "mm_cell",
@@ -350,36 +335,3 @@ def iteration_table(
                     " |" + " |" * (len(ITERATION_COLUMNS) - 4)
                 )
     return lines
-
-
-def joint_studies(results: Path) -> list[str]:
-    """Table 1 at both presets, then one table per covariate-shift regime."""
-    lines = ["## Table 1 (generated)", "", *TABLE1_LEGEND]
-    lines += joint_table(results, DEFAULT, "### Table 1, preset=default", paper=True)
-    lines += joint_table(results, "paper", "### Table 1, preset=paper", paper=True)
-    if any(recorded_runs(results / PAPER_PREVIOUS, t, "joint") for t in TASKS):
-        heading = "### Table 1, the previous preset=paper"
-        lines += joint_table(results, PAPER_PREVIOUS, heading, paper=True, note=PAPER_PREVIOUS_NOTE)
-    if any(recorded_runs(results / SUPERSEDED, t, "joint") for t in TASKS):
-        heading = "### Table 1, preset=default before the monotone MM loop (superseded)"
-        lines += joint_table(results, SUPERSEDED, heading, paper=True, note=SUPERSEDED_NOTE)
-    lines += ["", "## MuJoCo (generated)", ""]
-    lines.append("Layout as in Table 1, at preset=default; the families' own task configs.")
-    for task in MUJOCO_TASKS:
-        heading = f"### `task={task}`, preset=default"
-        lines += joint_table(results, DEFAULT, heading, tasks=(task,))
-    lines += ["", "## Covariate shift (generated)", ""]
-    lines.append("Layout as in Table 1; only the offline data differ from preset=default.")
-    regimes = {
-        regime: tasks
-        for regime in shift_regimes(results)
-        if (tasks := tuple(t for t in TASKS if recorded_runs(results / regime, t, "joint")))
-    }
-    for regime, tasks in regimes.items():
-        heading = f"### Covariate shift, regime `{regime}`"
-        lines += joint_table(results, regime, heading, tasks=tasks)
-    return (
-        lines
-        if regimes
-        else [*lines, "", not_run(Path(f"{SHIFT}*", "<task>", "joint_seed<k>.json"))]
-    )

@@ -10,23 +10,25 @@ from iwvi.tasks import variant_settings
 from reporting.numbers import mean_se
 
 __all__ = [
+    "ABLATION",
+    "ARCHIVE",
     "COLLECTED_TASKS",
     "DEFAULT",
     "MUJOCO_TASKS",
+    "ORACLE",
     "PAPER",
-    "PAPER_PREVIOUS",
-    "PAPER_PREVIOUS_NOTE",
     "PE",
     "REPO",
     "SHIFT",
-    "SUPERSEDED",
-    "SUPERSEDED_NOTE",
     "TASKS",
+    "archived_studies",
     "oracle",
     "paper_family",
     "recorded_runs",
+    "run_studies",
     "seed_dirs",
     "shift_regimes",
+    "studies_named",
 ]
 
 
@@ -47,26 +49,15 @@ SHIFT = "shift_"
 DEFAULT = "default"
 """The study of ``preset=default`` runs (their run directories name no study)."""
 
-SUPERSEDED = "superseded"
-"""The study of the runs made before the monotone MM loop (``results/superseded/<task>/``)."""
+ORACLE = "oracle"
+"""The oracle bounds every study without its own reads: ``results/oracle/<task>/``."""
 
-SUPERSEDED_NOTE = (
-    "Superseded: made at the defaults of b9dc89a (joint runs) and 0d80c14 (policy evaluation),"
-    " before the monotone MM loop, SAC angle features and episode occupancy data"
-)
+ARCHIVE = "archive"
+"""Runs that later runs replace: ``results/archive/<study>/<task>/``, each study with a
+``README.md`` whose heading and first paragraph say what the runs were."""
 
-PAPER_PREVIOUS = "paper_previous"
-"""The study of the ``preset=paper`` runs made before it followed the authors' code line by line
-(``results/paper_previous/<task>/``)."""
-
-PAPER_PREVIOUS_NOTE = (
-    "Previous preset=paper: made before 80215ee–cf945bc, which made preset=paper follow the"
-    " authors' code where the paper is silent (docs/deviations.md, Presets). These runs fitted"
-    " ŵ without scoring its warm start, ŵ and û four tasks a step, every fit with fixed"
-    " validation noise; collected > 4N occupancy samples with 4 sub-envs a task from the"
-    " initial law; self-normalised ℓ̃ jointly; fed û the task's encoding; took h̃_min at z = μ_m; ran SAC with softplus actor"
-    " std, default initialisation and one joint update; and drew the paper's cart-pole"
-)
+ABLATION = "ablation_"
+"""Studies that change one setting of a ``preset=default`` run: ``results/ablation_*/<task>/``."""
 
 PAPER = {"pendulum": (-53.99, -11.26), "cartpole": (-58.49, -17.77)}
 """Table 1 of the paper: (two-stage, joint), mean over 5 seeds."""
@@ -80,8 +71,45 @@ def seed_dirs(root: Path) -> list[tuple[int, Path]]:
 
 def shift_regimes(root: Path, also: tuple[str, ...] = ()) -> list[str]:
     """The sub-directories of ``root`` named ``shift_*`` (or in ``also``), sorted."""
+    return sorted({*studies_named(root, SHIFT), *(n for n in also if (root / n).is_dir())})
+
+
+def studies_named(root: Path, prefix: str) -> list[str]:
+    """The sub-directories of ``root`` whose name starts with ``prefix``, sorted."""
     names = (p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else ()
-    return sorted(n for n in names if n.startswith(SHIFT) or n in also)
+    return sorted(n for n in names if n.startswith(prefix))
+
+
+def run_studies(root: Path) -> list[str]:
+    """The studies of a runs folder's ``<root>/<study>/<task>/seed<k>`` run directories: every
+    sub-directory of ``root`` that is not itself a task and holds a task's directory.
+
+    Example:
+        >>> run_studies(Path("/nonexistent"))
+        []
+    """
+    names = (p for p in root.iterdir() if p.is_dir()) if root.is_dir() else ()
+    return sorted(
+        p.name
+        for p in names
+        if p.name not in COLLECTED_TASKS and any((p / t).is_dir() for t in COLLECTED_TASKS)
+    )
+
+
+def archived_studies(results: Path) -> list[tuple[str, str, str]]:
+    """``(study, title, note)`` of every ``results/archive/<study>/``: the heading and the first
+    paragraph of its ``README.md`` (the folder's name and no note without one), sorted."""
+    found = []
+    for study in studies_named(results / ARCHIVE, ""):
+        readme = results / ARCHIVE / study / "README.md"
+        title, note = study, ""
+        if readme.exists():
+            blocks = [b.strip() for b in readme.read_text().split("\n\n") if b.strip()]
+            if blocks and blocks[0].startswith("#"):
+                title = blocks.pop(0).lstrip("#").strip()
+            note = " ".join(blocks[0].split()) if blocks else ""
+        found.append((study, title, note))
+    return found
 
 
 def recorded_runs(results: Path, task: str, kind: str) -> list[tuple[int, dict]]:
@@ -114,13 +142,14 @@ def oracle(
 ) -> tuple[float, float, int] | None:
     """Mean, s.e. and number of seeds of the oracle's return on ``task``: the study's own
     ``bounds_seed<k>.json`` files, else (if ``shared``: the study's runs are of the family the
-    shared oracle was run on, the paper's) those of ``results/<task>/``; ``None`` without any.
+    shared oracle was run on, the paper's) those of ``results/oracle/<task>/``; ``None``
+    without any.
 
     Example:
         >>> oracle(Path("/nonexistent"), "paper", "pendulum") is None
         True
     """
-    roots = (results / study, results) if shared else (results / study,)
+    roots = (results / study, results / ORACLE) if shared else (results / study,)
     for root in dict.fromkeys(roots):
         values = [
             b["oracle"]["mean"] for _, b in recorded_runs(root, task, "bounds") if "oracle" in b

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from reporting.layout import COLLECTED_TASKS, DEFAULT, recorded_runs, seed_dirs
+from reporting.layout import COLLECTED_TASKS, DEFAULT, ORACLE, recorded_runs, seed_dirs
 from reporting.numbers import (
     fmt,
     joint_iteration,
@@ -88,7 +88,7 @@ def _gap(value: float, random: float, top: float | None) -> float:
 
 def _oracles(results: Path, study: str, task: str) -> tuple[dict[int, float], float | None]:
     """Each seed's own oracle and the mean oracle."""
-    roots = dict.fromkeys((results / study, results))
+    roots = dict.fromkeys((results / study, results / ORACLE))
     for root in roots:
         own = {
             s: b["oracle"]["mean"] for s, b in recorded_runs(root, task, "bounds") if "oracle" in b
@@ -229,7 +229,7 @@ def peer_seed_table(results: Path, study: str, task: str) -> list[str]:
 
 def peer_studies(results: Path) -> list[str]:
     """A table and a per-seed table for every study and task with recorded peers."""
-    lines = ["", "## Peers: offline RL on the same data (generated)", "", *PEER_LEGEND]
+    lines = ["", *PEER_LEGEND]
     found = False
     studies = sorted(p.name for p in results.iterdir() if p.is_dir()) if results.is_dir() else []
     for study in studies:

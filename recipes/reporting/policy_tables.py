@@ -6,19 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from reporting.joint_tables import header, not_run
-from reporting.layout import (
-    DEFAULT,
-    PAPER_PREVIOUS,
-    PAPER_PREVIOUS_NOTE,
-    PE,
-    SUPERSEDED,
-    SUPERSEDED_NOTE,
-    recorded_runs,
-    shift_regimes,
-)
+from reporting.layout import DEFAULT, PE, recorded_runs, shift_regimes
 from reporting.numbers import fmt, mean_se, verdict
 
-__all__ = ["POLICY_COLUMNS", "error_cut", "policy_evaluation", "policy_table"]
+__all__ = ["POLICY_COLUMNS", "POLICY_LEGEND", "error_cut", "policy_evaluation", "policy_table"]
 
 
 POLICY_COLUMNS = (
@@ -70,19 +61,14 @@ def _error_cut_cell(prediction: dict) -> str:
     return f"{fmt(mean, se, signed=True)} ({verdict(mean, se).replace('joint', 'IW')})"
 
 
-def policy_table(results: Path, study: str) -> list[str]:
-    """The policy-evaluation seeds of one study (``results/<study>/pendulum/``)."""
-    titles = {
-        DEFAULT: "preset=default",
-        "paper": "preset=paper",
-        SUPERSEDED: "preset=default before the monotone MM loop (superseded)",
-        PAPER_PREVIOUS: "the previous preset=paper",
-    }
-    notes = {SUPERSEDED: SUPERSEDED_NOTE, PAPER_PREVIOUS: PAPER_PREVIOUS_NOTE}
-    title = titles.get(study, f"regime `{study}`")
+def policy_table(results: Path, study: str, title: str | None = None, note: str = "") -> list[str]:
+    """The policy-evaluation seeds of one study (``results/<study>/pendulum/``), under
+    ``### Policy evaluation, <title>`` (``note`` above the table)."""
+    titles = {DEFAULT: "preset=default", "paper": "preset=paper"}
+    title = title or titles.get(study, f"regime `{study}`")
     lines = ["", f"### Policy evaluation, {title}", ""]
-    if study in notes:
-        lines += [f"{notes[study]}.", ""]
+    if note:
+        lines += [note, ""]
     found = recorded_runs(results / study, "pendulum", PE)
     if not found:
         return [*lines, not_run(Path(study, "pendulum", f"{PE}_seed<k>.json"))]
@@ -101,18 +87,17 @@ def policy_table(results: Path, study: str) -> list[str]:
     return [*lines, f"| **mean ± s.e.** | **{standard}** | **{iw}** | | | |"]
 
 
+POLICY_LEGEND = [
+    "Target policy: swing-up with a PD catch designed for zero viscosity, from (π, 0), in",
+    "each of the 100 offline tasks. Return error: |predicted − real| discounted return per",
+    "task (prediction = mean of 8 model samples with z = μ_m), averaged over the 100 tasks.",
+]
+
+
 def policy_evaluation(results: Path) -> list[str]:
-    """Policy evaluation at both presets, then per regime run, then the superseded runs."""
-    lines = ["", "## Policy evaluation (generated)", ""]
-    lines += [
-        "Target policy: swing-up with a PD catch designed for zero viscosity, from (π, 0), in",
-        "each of the 100 offline tasks. Return error: |predicted − real| discounted return per",
-        "task (prediction = mean of 8 model samples with z = μ_m), averaged over the 100 tasks.",
-    ]
+    """Policy evaluation at both presets, then per regime run."""
+    lines = ["", *POLICY_LEGEND]
     regimes = [s for s in shift_regimes(results) if recorded_runs(results / s, "pendulum", PE)]
-    archived = [
-        s for s in (PAPER_PREVIOUS, SUPERSEDED) if recorded_runs(results / s, "pendulum", PE)
-    ]
-    for study in (DEFAULT, "paper", *regimes, *archived):
+    for study in (DEFAULT, "paper", *regimes):
         lines += policy_table(results, study)
     return lines

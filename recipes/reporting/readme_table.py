@@ -13,10 +13,10 @@ from reporting.peer_tables import PEER_PREFIX, peer_names
 __all__ = ["README_ROWS", "readme_table"]
 
 README_ROWS = (
-    ("paper", "pendulum", "Table 1, `preset=paper`", "results.md#table-1-presetpaper"),
-    ("paper", "cartpole", "Table 1, `preset=paper`", "results.md#table-1-presetpaper"),
-    ("default", "halfcheetah", "HalfCheetah, `preset=default`", "results.md#mujoco-generated"),
-    ("default", "pendulum", "Table 1, `preset=default`", "results.md#table-1-presetdefault"),
+    ("paper", "pendulum", "Table 1, `preset=paper`", "results/table1.md#table-1-presetpaper"),
+    ("paper", "cartpole", "Table 1, `preset=paper`", "results/table1.md#table-1-presetpaper"),
+    ("default", "halfcheetah", "HalfCheetah, `preset=default`", "results/halfcheetah.md"),
+    ("default", "pendulum", "Table 1, `preset=default`", "results/table1.md#table-1-presetdefault"),
 )
 """(study, task, label, the docs page and anchor with the full tables)."""
 
