@@ -295,7 +295,8 @@ def _glance(ctx: Context) -> list[str]:
 
 def _front_figures(ctx: Context) -> list[str]:
     """The gap closed per seed of every study in the at-a-glance table, and the planning
-    curves of each preset's seed 0 and of the run of the most outer iterations."""
+    curves of each preset's lowest seed and of the runs of more than two outer iterations
+    (those that recorded their objective checks)."""
     panels, curves = [], []
     for study in _glance_studies(ctx.results):
         for task in (*TASKS, *MUJOCO_TASKS):
@@ -312,7 +313,10 @@ def _front_figures(ctx: Context) -> list[str]:
             ]
             if all(b[1] is not None for b in bars) and len(bars) > 1:
                 panels.append((f"{_title(study).strip('`')}, {task}", bars))
-            if study in (DEFAULT, "paper") or iterations_of(runs[0][1]) > 2:
+            checked = any(
+                it.get("objective", {}).get("checks") for it in runs[0][1]["iterations"].values()
+            )
+            if checked and (study in (DEFAULT, "paper") or iterations_of(runs[0][1]) > 2):
                 curves.append(
                     (f"{_title(study).strip('`')}, {task}, seed {runs[0][0]}", runs[0][1])
                 )
