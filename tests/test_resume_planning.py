@@ -57,26 +57,31 @@ def test_negative_checkpoint_interval_is_a_named_error():
         dataclasses.replace(tiny_config(), checkpoint_every=-1)
 
 
-# the paper's rollouts, and rollouts branched from the data with real transitions in SAC's batch
-ROLLOUTS = {
-    "initial_law": {},
-    "branched_real": {"sim": SimConfig(start="offline", rollout_length=5), "real_ratio": 0.5},
-}
+def branched(config):
+    """Rollouts branched from the data, with real transitions in SAC's batch."""
+    sac = dataclasses.replace(config.sac, real_ratio=0.5)
+    return dataclasses.replace(config, sim=SimConfig(start="offline", rollout_length=5), sac=sac)
+
+
+def ensemble_cutoff(config):
+    """The same with an ensemble of three, its disagreement as the penalty and a cut-off."""
+    config = branched(config)
+    model = dataclasses.replace(config.model, ensemble=3, ensemble_steps=50)
+    penalty = dataclasses.replace(config.penalty, signal="disagreement", cutoff_quantile=0.9)
+    return dataclasses.replace(config, model=model, penalty=penalty)
+
+
+ROLLOUTS = {"initial_law": lambda config: config, "branched": branched, "ensemble": ensemble_cutoff}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("rollouts", ROLLOUTS)
 def test_a_run_killed_inside_planning_resumes_there(rollouts, tmp_path):
-    config = tiny_config(outer=1)
-    extra = dict(ROLLOUTS[rollouts])
-    real_ratio = extra.pop("real_ratio", 0.0)
+    config = ROLLOUTS[rollouts](tiny_config(outer=1))
     config = dataclasses.replace(
         config,
         checkpoint_every=40,
-        sac=dataclasses.replace(
-            config.sac, total_transitions=160, check_every=40, real_ratio=real_ratio
-        ),
-        **extra,
+        sac=dataclasses.replace(config.sac, total_transitions=160, check_every=40),
     )
     uninterrupted = make_trainer(config, tmp_path / "a").train()
 

@@ -33,6 +33,12 @@ class ModelConfig:
     """floor of every predicted log variance"""
     angle_features: bool = True
     """encoder and decoder see the task family's angles as (sin, cos); the state stays unwrapped"""
+    ensemble: int = 1
+    """decoders K: the primary (fitted with the encoder by the ELBO; the dynamics and the
+    belief's likelihood) and K − 1 members, each refitted on its own bootstrap after every
+    model fit, that measure where the model is unsure (``penalty.signal``); 1: one decoder"""
+    ensemble_steps: int = 3000
+    """Adam steps (batches of 512, lr 1e-3) of each refit of the K − 1 members"""
 
     def __post_init__(self) -> None:
         check_field(self, "z_dim", self.z_dim >= 1, "an integer >= 1")
@@ -41,3 +47,5 @@ class ModelConfig:
         check_field(self, "encoder_hidden", len(widths) > 0 and min(widths) > 0, "positive widths")
         check_field(self, "aggregation", self.aggregation in AGGREGATIONS, f"one of {AGGREGATIONS}")
         check_field(self, "min_log_var", math.isfinite(self.min_log_var), "a finite float")
+        check_field(self, "ensemble", self.ensemble >= 1, "an integer >= 1")
+        check_field(self, "ensemble_steps", self.ensemble_steps >= 1, ">= 1")

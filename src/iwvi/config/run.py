@@ -95,6 +95,12 @@ class RunConfig:
         check_field(self, "gamma", 0 < self.gamma < 1, "in (0, 1)")
         check_field(self, "preset", self.preset in PRESETS, f"one of {PRESETS}")
         check_field(self, "checkpoint_every", self.checkpoint_every >= 0, ">= 0")
+        check_field(
+            self.penalty,
+            "signal",
+            self.penalty.signal != "disagreement" or self.model.ensemble > 1,
+            "u_hat or max_std with model.ensemble=1 (disagreement needs model.ensemble >= 2)",
+        )
 
         families = available_families()
         if self.task == "custom":

@@ -14,6 +14,7 @@ from iwvi.utils.checks import require as _require
 __all__ = [
     "JOINT_STOPS",
     "MM_TESTS",
+    "PENALTY_SIGNALS",
     "BeliefConfig",
     "BoundsConfig",
     "DataConfig",
@@ -28,6 +29,9 @@ __all__ = [
 
 JOINT_STOPS = ("kept", "never")
 """``joint.stop``: when Algorithm 2 ends before ``outer_iterations``."""
+
+PENALTY_SIGNALS = ("u_hat", "disagreement", "max_std")
+"""``penalty.signal``: the model-error signal the penalty and the cut-off read."""
 
 MM_TESTS = ("iteration", "policy")
 """``objective.mm_test``: what the MM step between outer iterations compares."""
@@ -163,8 +167,20 @@ class PenaltyConfig:
     """λ of an extra charge λ·max(log ŵ, 0) per simulated step wherever a density ratio has
     been fitted (the joint iterations): it grows off the offline data, where û stays flat (not
     in the paper; docs/deviations.md). 0: none, the paper's reward"""
+    signal: str = "u_hat"
+    """what the penalty κ̃·(·) reads (docs/concepts.md, "A model that knows where it is
+    wrong"): u_hat (the paper's û), disagreement (the spread of the ensemble's means) or
+    max_std (the largest σ any decoder predicts); the last two are put in û's units by
+    matching their spread on the validation tasks to the decoder's true NLL there"""
+    cutoff_quantile: float | None = None
+    """a simulated step whose signal exceeds this quantile of its values on the offline
+    transitions ends the episode (terminated) and pays the worst offline reward / (1 − γ),
+    the value of staying at the worst forever; None: no cut-off"""
 
     def __post_init__(self) -> None:
+        check_field(self, "signal", self.signal in PENALTY_SIGNALS, f"one of {PENALTY_SIGNALS}")
+        quantile = self.cutoff_quantile
+        check_field(self, "cutoff_quantile", quantile is None or 0 < quantile < 1, "in (0, 1)")
         check_field(self, "c", self.c >= 0, ">= 0")
         check_field(self, "state_bound_factor", self.state_bound_factor > 0, "> 0")
         modes = ("set", "add")

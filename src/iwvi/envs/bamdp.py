@@ -73,7 +73,10 @@ class SimulatedReward:
     ``key`` ``[B, 1]`` (û, with ``coef`` = κ̃; ``None``: none) plus the ratio charge
     ``ratio_coef · max(log ŵ, 0)`` of a module writing ``ratio_key`` (ŵ; ``None``: none). A
     diverging step pays the divergence rule's reward instead (``mode="set"``: its
-    ``divergence_reward``; ``"add"``: its reward plus it, the authors' code).
+    ``divergence_reward``; ``"add"``: its reward plus it, the authors' code). With a
+    ``cutoff`` module (writing ``cutoff_key``), a step whose value exceeds
+    ``cutoff_threshold`` ends the episode and pays ``cutoff_reward`` (:meth:`step_payment`;
+    when ``cutoff`` is the penalty module, its value is computed once).
 
     Example:
         >>> SimulatedReward(coef=1e-3).penalised
@@ -99,6 +102,10 @@ class SimulatedReward:
     ratio: TensorDictModuleBase | None = None
     ratio_coef: float = 0.0
     ratio_key: str = "ratio"
+    cutoff: TensorDictModuleBase | None = None
+    cutoff_key: str = "signal"
+    cutoff_threshold: float = float("inf")
+    cutoff_reward: float = 0.0
 
     def __post_init__(self) -> None:
         if self.divergence_mode not in DIVERGENCE_MODES:
@@ -118,16 +125,24 @@ class SimulatedReward:
         """Whether a step pays anything beyond its known reward (penalty or charge)."""
         return (self.penalty is not None and self.coef != 0.0) or self.charged
 
-    def _parts(self, tensordict: TensorDictBase) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        """(penalty, charge) at the steps of ``tensordict``, ``None`` for a term not paid."""
-        penalty = charge = None
+    @property
+    def cuts(self) -> bool:
+        """Whether the cut-off can end a step."""
+        return self.cutoff is not None
+
+    def _parts(
+        self, tensordict: TensorDictBase
+    ) -> tuple[torch.Tensor | None, torch.Tensor | None, torch.Tensor | None]:
+        """(penalty, charge, the penalty module's value) at the steps of ``tensordict``,
+        ``None`` for a term not paid."""
+        penalty = charge = value = None
         if self.penalty is not None and self.coef != 0.0:
             value = self.penalty(tensordict.select(*self.penalty.in_keys)).get(self.key)
             penalty = self.coef * (value - self.shift)
         if self.charged:
             weight = self.ratio(tensordict.select(*self.ratio.in_keys)).get(self.ratio_key)
             charge = self.ratio_coef * weight.log().clamp_min(0)
-        return penalty, charge
+        return penalty, charge, value
 
     def terms(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         """The two parts of :meth:`cost` at the steps of ``tensordict`` (``[..., 1]`` each, 0
@@ -135,16 +150,28 @@ class SimulatedReward:
         ratio_coef · max(log ŵ, 0); the modules read their own keys and write nothing into
         ``tensordict``."""
         zero = torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
-        penalty, charge = self._parts(tensordict)
+        penalty, charge, _ = self._parts(tensordict)
         return {
             "penalty": zero if penalty is None else penalty,
             "charge": zero if charge is None else charge,
         }
 
     def cost(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """What a (non-diverging) simulated step pays: penalty plus charge, ``[..., 1]`` (the
-        simulation's step: only the terms paid are computed)."""
-        paid = [part for part in self._parts(tensordict) if part is not None]
+        """What a (non-diverging, not cut) simulated step pays: penalty plus charge,
+        ``[..., 1]`` (only the terms paid are computed)."""
+        return self.step_payment(tensordict)[0]
+
+    def step_payment(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`cost` and, with a cut-off, which steps it ends (``[..., 1]`` bool; ``None``
+        without one): the simulation's step."""
+        penalty, charge, value = self._parts(tensordict)
+        paid = [part for part in (penalty, charge) if part is not None]
         if not paid:
-            return torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
-        return paid[0] if len(paid) == 1 else paid[0] + paid[1]
+            cost = torch.zeros((*tensordict.batch_size, 1), device=tensordict.device)
+        else:
+            cost = paid[0] if len(paid) == 1 else paid[0] + paid[1]
+        if self.cutoff is None:
+            return cost, None
+        if value is None or self.cutoff is not self.penalty or self.cutoff_key != self.key:
+            value = self.cutoff(tensordict.select(*self.cutoff.in_keys)).get(self.cutoff_key)
+        return cost, value > self.cutoff_threshold

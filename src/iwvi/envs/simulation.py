@@ -31,7 +31,9 @@ class SimulationBAMDPEnv(EnvBase):
     belief of its episode's prefix, and ``rollout_length`` steps truncate the rollout (the
     critic bootstraps there; docs/concepts.md, "Rollouts from the data"). A state that leaves the bound is clipped, ends the episode (``terminated``) and
     pays the divergence reward (the authors' divergence rule): as its reward
-    (``divergence_mode="set"``) or added to the step's penalised reward (``"add"``).
+    (``divergence_mode="set"``) or added to the step's penalised reward (``"add"``). A step
+    the reward's cut-off ends (the model is unsure there) is terminated too and pays the
+    cut-off reward.
 
     All per-env state — the task index, ``z``, the task's encoding ``(μ_m, log σ²_m)``, the
     belief (under ``"belief"``) and the step count — lives in the tensordict.
@@ -112,6 +114,7 @@ class SimulationBAMDPEnv(EnvBase):
         # by divergence_counts() only, so that a step never waits on the host)
         self._diverged_steps = torch.zeros((), dtype=torch.int64, device=device)
         self._nonfinite_steps = torch.zeros((), dtype=torch.int64, device=device)
+        self._cut_steps = torch.zeros((), dtype=torch.int64, device=device)
         self._make_specs()
 
     @property
@@ -120,9 +123,14 @@ class SimulationBAMDPEnv(EnvBase):
         return self.reward.penalty
 
     def divergence_counts(self) -> dict[str, int]:
-        """Sub-env steps so far that diverged (clipped, ended, punished), and those
-        among them whose model prediction was not finite (NaN/inf: the state is kept)."""
-        return {"diverged": int(self._diverged_steps), "non_finite": int(self._nonfinite_steps)}
+        """Sub-env steps so far that diverged (clipped, ended, punished), those among them
+        whose model prediction was not finite (NaN/inf: the state is kept), and those the
+        reward's cut-off ended (``cut``)."""
+        return {
+            "diverged": int(self._diverged_steps),
+            "non_finite": int(self._nonfinite_steps),
+            "cut": int(self._cut_steps),
+        }
 
     @property
     def num_tasks(self) -> int:
@@ -205,9 +213,10 @@ class SimulationBAMDPEnv(EnvBase):
         noise = torch.randn(loc.shape, generator=self.rng, device=self.device)
         next_state = state + loc + noise * (0.5 * log_var).exp()
         reward = fam.transition_reward(state, action, next_state).unsqueeze(-1)
-        paid = self.reward
-        if paid.penalised:
-            reward = reward - paid.cost(tensordict.copy().set("action", action))
+        paid, cut = self.reward, None
+        if paid.penalised or paid.cuts:
+            cost, cut = paid.step_payment(tensordict.copy().set("action", action))
+            reward = reward - cost
         belief = self.belief.update(tensordict["belief"], state, action, next_state)
         step_count = tensordict["step_count"] + 1
         truncated = step_count >= self.horizon
@@ -226,6 +235,12 @@ class SimulationBAMDPEnv(EnvBase):
         else:
             punished = torch.full_like(reward, paid.divergence_reward)
         reward = torch.where(diverged, punished, reward)
+        terminated = diverged
+        if cut is not None:  # the model is unsure here: the episode ends at its worst value
+            cut = cut & ~diverged
+            self._cut_steps += cut.sum()
+            reward = torch.where(cut, torch.full_like(reward, paid.cutoff_reward), reward)
+            terminated = diverged | cut
         return TensorDict(
             observation=next_state,
             belief=belief,
@@ -235,9 +250,9 @@ class SimulationBAMDPEnv(EnvBase):
             task_index=tensordict["task_index"],
             step_count=step_count,
             reward=reward,
-            done=truncated | diverged,
-            terminated=diverged,
-            truncated=truncated & ~diverged,
+            done=truncated | terminated,
+            terminated=terminated,
+            truncated=truncated & ~terminated,
             batch_size=self.batch_size,
             device=self.device,
         )

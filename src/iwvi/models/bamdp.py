@@ -11,6 +11,7 @@ from torch import nn
 from iwvi.config.model import ModelConfig
 from iwvi.models.decoder import GaussianDynamicsNet
 from iwvi.models.encoder import SetEncoderNet
+from iwvi.models.ensemble import DecoderMembers
 
 __all__ = ["BAMDPModel", "ModelConfig", "aggregate_posterior_gaussian"]
 
@@ -54,6 +55,26 @@ class BAMDPModel(nn.Module):
         self.decoder = GaussianDynamicsNet(
             state_dim, action_dim, config.z_dim, config.decoder_hidden, config.min_log_var, angles
         )
+        self.members = (
+            DecoderMembers(self.decoder, config.ensemble - 1) if config.ensemble > 1 else None
+        )
+        """the ensemble's other ``K − 1`` decoders (``None`` for ``K = 1``)"""
+
+    @property
+    def ensemble_size(self) -> int:
+        """``K``: the primary decoder and its members."""
+        return 1 + (self.members.num_members if self.members is not None else 0)
+
+    def ensemble_predictions(
+        self, state: torch.Tensor, action: torch.Tensor, z: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(loc, log_var)`` of ``Δs`` ``[K, *batch, state_dim]``: the primary decoder's
+        first, then each member's."""
+        loc, log_var = self.decoder(state, action, z)
+        if self.members is None:
+            return loc.unsqueeze(0), log_var.unsqueeze(0)
+        member_loc, member_log_var = self.members(self.decoder.sa_features(state, action), z)
+        return torch.cat((loc[None], member_loc)), torch.cat((log_var[None], member_log_var))
 
     @staticmethod
     def transitions(data: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

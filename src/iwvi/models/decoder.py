@@ -61,9 +61,13 @@ class GaussianDynamicsNet(nn.Module):
         self.hidden = nn.Linear(self.sa_dim + z_dim, hidden)
         self.out = nn.Linear(hidden, 2 * state_dim)
 
+    def sa_features(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """What the first layer reads of ``(s, a)``: standardised, angles as ``(sin, cos)``."""
+        return self.features(self.input_norm(torch.cat((state, action), -1)), state)
+
     def hidden_sa(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """The ``(s, a)`` part of the first layer's pre-activation, bias included."""
-        x = self.features(self.input_norm(torch.cat((state, action), -1)), state)
+        x = self.sa_features(state, action)
         w = self.hidden.weight[:, : self.sa_dim]
         return torch.nn.functional.linear(x, w, self.hidden.bias)
 

@@ -26,6 +26,7 @@ __all__ = [
     "load_adam_state",
     "load_networks",
     "load_warm_start",
+    "planner_report",
 ]
 
 
@@ -318,3 +319,34 @@ def finite(scalars: Mapping[str, float]) -> dict[str, float]:
         {'reward': -1.0}
     """
     return {key: value for key, value in scalars.items() if math.isfinite(value)}
+
+
+def planner_report(
+    bf16: bool,
+    compiled: bool,
+    counts: Mapping[str, int],
+    checks: list[ObjectiveCheck],
+    kept: ObjectiveCheck | None,
+) -> dict[str, Any]:
+    """A planning call's record: the precision of its updates, its diverged (and cut) steps
+    and, with objective checks, the checks and the kept one.
+
+    Example:
+        >>> planner_report(False, False, {"diverged": 2, "non_finite": 0}, [], None)["phase"]
+        {'bf16': False, 'compiled': False, 'diverged_steps': 2, 'non_finite_steps': 0}
+    """
+    phase = {
+        "bf16": bf16,
+        "compiled": compiled,
+        "diverged_steps": counts["diverged"],
+        "non_finite_steps": counts["non_finite"],
+    }
+    if counts.get("cut"):
+        phase["cut_steps"] = counts["cut"]
+    out: dict[str, Any] = {"phase": phase}
+    if checks:
+        out["objective"] = {
+            "checks": [check._asdict() for check in checks],
+            "kept": kept._asdict(),
+        }
+    return out

@@ -24,7 +24,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey, unravel_key
+from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
@@ -41,11 +41,12 @@ from iwvi.planning.bookkeeping import (
     finished_episodes,
     finite,
     load_warm_start,
+    planner_report,
 )
 from iwvi.planning.collection import StepCollector
 from iwvi.planning.objective import ObjectiveEstimator
 from iwvi.planning.progress import TrainProgress, load_rng_state, rng_state
-from iwvi.planning.update import SACUpdate
+from iwvi.planning.update import SACUpdate, replay_layout
 
 __all__ = ["SACPlanner"]
 
@@ -146,7 +147,7 @@ class SACPlanner:
             ("next", "done"),
             ("next", "terminated"),
         ]
-        self.real = self._real_transitions(real_transitions)
+        self.real = replay_layout(config, real_transitions, self._keys, self.device)
         """The real transitions of the mixed batches (``None``: simulated only)."""
         self.transitions = 0
         self.updates = 0
@@ -333,27 +334,15 @@ class SACPlanner:
         included; zeros for an env that does not count them)."""
         counts = getattr(self.env, "divergence_counts", None)
         now = counts() if counts is not None else {"diverged": 0, "non_finite": 0}
-        return {key: now[key] + self._divergence_before[key] for key in now}
+        return {key: now[key] + self._divergence_before.get(key, 0) for key in now}
 
     def report(self) -> dict[str, Any]:
         """The last :meth:`train` call for the run's records
         (:meth:`~iwvi.planning.Planner.report`): the precision of its updates, its diverged
         steps and, with objective checks, the checks and the kept one."""
-        counts = self.divergence_counts()
-        out: dict[str, Any] = {
-            "phase": {
-                "bf16": self.bf16,
-                "compiled": self.learner.compiled,
-                "diverged_steps": counts["diverged"],
-                "non_finite_steps": counts["non_finite"],
-            }
-        }
-        if self.checks:
-            out["objective"] = {
-                "checks": [check._asdict() for check in self.checks],
-                "kept": self.kept_check._asdict(),
-            }
-        return out
+        return planner_report(
+            self.bf16, self.learner.compiled, self.divergence_counts(), self.checks, self.kept_check
+        )
 
     # -- objective checks --------------------------------------------------------------------
     def _check(self, selector: IterateSelector) -> None:
@@ -396,29 +385,10 @@ class SACPlanner:
 
         Returns the mean ``loss_actor`` and ``loss_qvalue`` (device tensors, not synced).
         """
-        real_batch = self.config.real_batch if self.real is not None else 0
-        losses = self.learner(
-            self.replay_buffer, num_updates, self.update_threads, self.real, real_batch
-        )
+        real = self.real, self.config.real_batch if self.real is not None else 0
+        losses = self.learner(self.replay_buffer, num_updates, self.update_threads, *real)
         self.updates += num_updates
         return losses
-
-    def _real_transitions(self, real: TensorDictBase | None) -> TensorDictBase | None:
-        """``real`` checked against the replay's keys, on the planner's device."""
-        if self.config.real_ratio > 0 and real is None:
-            raise ValueError(
-                f"SACConfig.real_ratio={self.config.real_ratio} needs real_transitions"
-            )
-        if real is None or self.config.real_ratio == 0:
-            return None
-        present = set(real.keys(True, True))
-        missing = [key for key in self._keys if unravel_key(key) not in present]
-        if missing or real.batch_dims != 1 or len(real) == 0:
-            raise ValueError(
-                f"real_transitions must be a non-empty [P] tensordict with {self._keys}; "
-                f"missing {missing}"
-            )
-        return real.select(*self._keys).to(self.device)
 
     def _log_scalars(self, scalars: Mapping[str, float]) -> None:
         """Logs ``<log_prefix>/<name>`` at the current transition count."""

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.data import ReplayBuffer
 from torchrl.envs import EnvBase
@@ -60,6 +60,36 @@ def describe_updates(bf16: bool, compiled: bool) -> str:
     return ("bf16" if bf16 else "fp32") + (", compiled" if compiled else "")
 
 
+def replay_layout(
+    config: SACConfig,
+    transitions: TensorDictBase | None,
+    keys: Sequence[NestedKey],
+    device: torch.device,
+) -> TensorDictBase | None:
+    """The real transitions of ``config.real_ratio``'s batches: ``transitions`` reduced to the
+    replay's ``keys``, on ``device`` (``None`` when the ratio is 0); a clear error if they
+    are missing or lack a key.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> real = TensorDict(a=torch.zeros(3), b=torch.ones(3), batch_size=[3])
+        >>> list(replay_layout(SACConfig(real_ratio=0.5), real, ["a"], "cpu").keys())
+        ['a']
+    """
+    if config.real_ratio == 0:
+        return None
+    if transitions is None:
+        raise ValueError(f"SACConfig.real_ratio={config.real_ratio} needs real_transitions")
+    present = set(transitions.keys(True, True))
+    missing = [key for key in keys if unravel_key(key) not in present]
+    if missing or transitions.batch_dims != 1 or len(transitions) == 0:
+        raise ValueError(
+            f"real_transitions must be a non-empty [P] tensordict with {list(keys)}; "
+            f"missing {missing}"
+        )
+    return transitions.select(*keys).to(device)
+
+
 def draw_batches(
     replay_buffer: ReplayBuffer,
     num_updates: int,
@@ -75,7 +105,7 @@ def draw_batches(
         >>> from tensordict import TensorDict
         >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
         >>> replay = TensorDictReplayBuffer(storage=LazyTensorStorage(8))
-        >>> replay.extend(TensorDict(x=torch.zeros(8, 1), batch_size=[8]))
+        >>> _ = replay.extend(TensorDict(x=torch.zeros(8, 1), batch_size=[8]))
         >>> real = TensorDict(x=torch.ones(5, 1), batch_size=[5])
         >>> draw_batches(replay, 3, 4, real, real_batch=1)["x"].sum(1).flatten().tolist()
         [1.0, 1.0, 1.0]

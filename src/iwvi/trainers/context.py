@@ -31,6 +31,7 @@ from iwvi.envs import (
 from iwvi.models.bamdp import BAMDPModel
 from iwvi.models.belief import BeliefUpdater
 from iwvi.models.conditioned import DensityRatioModel, PenaltyModel
+from iwvi.models.ensemble import EnsembleSignal
 from iwvi.planning import ObjectiveEstimator, Planner, SACPlanner, stratified_tasks
 from iwvi.planning.bookkeeping import load_actor
 from iwvi.planning.modules import make_sac_modules
@@ -197,28 +198,55 @@ class RunContext:
             state.state_bound,
         )
 
-    def simulated_reward(self, state: RunState, penalised: bool = True) -> SimulatedReward:
-        """The planner's reward, the one owner of what a simulated step pays: κ̃·û (û reads
-        the task's encoding or, with ``penalty.conditioning="belief"``, the online belief;
-        shifted by h̃_min with ``penalty.shift_by_h_min``), plus ``penalty.ratio_coef`` ·
-        max(log ŵ, 0) of the run's last ŵ once one has been fitted (every agent's J, a kept
-        one's too, then pays it), and the divergence rule of ``config.penalty``.
-        ``penalised=False``: neither penalty nor charge (the divergence rule stays)."""
+    def error_signal(self, state: RunState) -> TensorDictModuleBase:
+        """The module writing the model-error signal of ``penalty.signal`` at a simulated
+        step (its key: ``out_keys[0]``): û (reading the task's encoding or, with
+        ``penalty.conditioning="belief"``, the online belief), or the ensemble's
+        :class:`~iwvi.models.ensemble.EnsembleSignal` reading ``(s, a, z)``."""
         config = self.config.penalty
-        penalty = state.penalty if penalised else None
-        if penalty is not None and config.conditioning == "belief":
+        if config.signal != "u_hat":
+            signal = EnsembleSignal(state.model, config.signal)
+            return TensorDictModule(
+                signal, in_keys=["observation", "action", "z"], out_keys=["signal"]
+            )
+        if config.conditioning == "belief":
             keys = ["observation", "action", "z", ("belief", "loc"), ("belief", "log_var")]
-            penalty = TensorDictModule(state.penalty.net, in_keys=keys, out_keys=penalty.out_keys)
+            return TensorDictModule(
+                state.penalty.net, in_keys=keys, out_keys=state.penalty.out_keys
+            )
+        return state.penalty
+
+    def simulated_reward(self, state: RunState, penalised: bool = True) -> SimulatedReward:
+        """The planner's reward, the one owner of what a simulated step pays: κ̃ times the
+        error signal (:meth:`error_signal`: û, shifted by h̃_min with
+        ``penalty.shift_by_h_min``, or the ensemble's signal in û's units), plus
+        ``penalty.ratio_coef`` · max(log ŵ, 0) of the run's last ŵ once one has been fitted
+        (every agent's J, a kept one's too, then pays it), the cut-off of
+        ``penalty.cutoff_quantile`` and the divergence rule of ``config.penalty``.
+        ``penalised=False``: neither penalty, charge nor cut-off (the divergence rule stays)."""
+        config = self.config.penalty
+        signal = self.error_signal(state)
+        calibration = state.signal_calibration or {}
         charged = penalised and config.ratio_coef > 0 and state.ratio_fits > 0
+        cut = penalised and config.cutoff_quantile is not None
+        if config.signal == "u_hat":
+            coef, shift = state.kappa, state.h_min if config.shift_by_h_min else 0.0
+        else:
+            coef, shift = state.kappa * calibration["scale"], 0.0
         return SimulatedReward(
-            penalty,
-            coef=state.kappa if penalised else 0.0,
-            shift=state.h_min if config.shift_by_h_min else 0.0,
+            signal if penalised else None,
+            coef=coef if penalised else 0.0,
+            shift=shift,
+            key=signal.out_keys[0],
             divergence_reward=config.divergence_reward,
             divergence_mode=config.divergence_mode,
             ratio=state.ratio if charged else None,
             ratio_coef=config.ratio_coef if charged else 0.0,
             ratio_key=state.ratio.out_keys[0],
+            cutoff=signal if cut else None,
+            cutoff_key=signal.out_keys[0],
+            cutoff_threshold=calibration["threshold"] if cut else float("inf"),
+            cutoff_reward=calibration["floor"] if cut else 0.0,
         )
 
     def simulation_env(

@@ -30,10 +30,11 @@ AGENT_FIELDS = (
     "h_min",
     "kappa",
     "ratio_weight",
+    "signal_calibration",
 )
 """What an *agent* is (:meth:`RunState.agent_state`): the planned policy, the model its belief
 runs on (decoder and β⁰) and what its objective J is measured with (encodings, û, κ̃, h̃_min,
-and the ŵ that κ̃ was computed with)."""
+the ŵ that κ̃ was computed with, and the error signal's calibration)."""
 
 
 @dataclass
@@ -93,6 +94,9 @@ class RunState:
     """κ̃, the penalty coefficient (eq. 13)"""
     ratio_weight: torch.Tensor | None = None
     """ŵ on every offline transition ``[M, N]`` (written by every ratio fit)"""
+    signal_calibration: dict[str, float] | None = None
+    """the error signal's scale, cut-off threshold and cut-off reward (``penalty.signal``,
+    ``penalty.cutoff_quantile``; written by the penalty-and-prior phase; ``None``: û alone)"""
     ratio_fits: int = 0
     """how many ratio fits the run has made (``ratio`` is the run's last fit, not part of
     an agent: restoring a kept agent leaves it)"""
@@ -151,6 +155,7 @@ class RunState:
                 "h_min": self.h_min,
                 "kappa": self.kappa,
                 "ratio_weight": self.ratio_weight,
+                "signal_calibration": self.signal_calibration,
             }
         )
 
@@ -163,6 +168,7 @@ class RunState:
         self.prior = prior_from_state(agent)
         self.h_min, self.kappa = agent["h_min"], agent["kappa"]
         self.ratio_weight, self.policy_state = agent["ratio_weight"], agent["policy_state"]
+        self.signal_calibration = agent.get("signal_calibration")
 
     def with_agent(self, agent: dict[str, Any]) -> RunState:
         """A view of this run with another agent's pieces (copies of the model and û holding
@@ -187,6 +193,7 @@ class RunState:
             "kappa": self.kappa,
             "ratio_weight": self.ratio_weight,
             "ratio_fits": self.ratio_fits,
+            "signal_calibration": self.signal_calibration,
             "policy_state": self.policy_state,
             "kept_agent": self.kept_agent,
             "last_iteration": self.last_iteration,
@@ -212,6 +219,7 @@ class RunState:
         self.kept_agent = state.get("kept_agent")
         self.last_iteration = state.get("last_iteration")
         self.phase_progress = state.get("phase_progress")  # absent before mid-phase resumes
+        self.signal_calibration = state.get("signal_calibration")
 
 
 def prior_state(prior: BeliefPrior | None) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import zlib
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -13,7 +14,7 @@ from iwvi.envs.occupancy import collect_simulated_occupancy
 from iwvi.objectives.ratio import DensityRatioLoss
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
-from iwvi.trainers.model_fit import fit_vae
+from iwvi.trainers.model_fit import fit_members, fit_vae
 from iwvi.trainers.phases.base import (
     Phase,
     encode_tasks,
@@ -34,7 +35,8 @@ class FitModel(Phase):
 
     Reads ``data`` (and ``ratio``, ``task_loc`` when weighted: ŵ^α on the offline
     transitions, frozen); writes ``model``, ``task_loc``, ``task_log_var``, ``h_min`` (and
-    ``prior`` with ``fit_prior``).
+    ``prior`` with ``fit_prior``). An ensemble's members are then refitted on their
+    bootstraps (with the same weights), with the new encodings.
     The weighted fit warm-starts from the current model.
 
     Example:
@@ -71,6 +73,14 @@ class FitModel(Phase):
         )
         record_fit(state, self.name, result)
         encode_tasks(state, config.penalty.h_min_z, config.seed)
+        if state.model.members is not None:
+            seed = config.seed + zlib.crc32(self.name.encode())
+            nv = state.num_validation
+            fit = fit_members(
+                state.model, train, state.task_loc[nv:], config.model.ensemble_steps, seed
+            )
+            state.phase_record(self.name)["members"] = fit
+            context.log_scalar(f"{self.name}/members_nll", fit["nll_after"], state.completed)
         if self.fit_prior:
             fit_prior(state, context, f"{self.name}/prior")
         return state

@@ -20,6 +20,7 @@ from iwvi.tasks.base import TaskFamily
 from iwvi.trainers.context import RunContext
 from iwvi.trainers.fitting import EarlyStoppedFitter
 from iwvi.trainers.phases.base import Phase, fit_prior, record_fit, update_kappa
+from iwvi.trainers.signal import calibrate_signal
 from iwvi.trainers.state import RunState
 
 __all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"]
@@ -28,10 +29,10 @@ __all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"
 @dataclass(frozen=True)
 class FitPenaltyAndPrior(Phase):
     """β⁰ of the current encodings, then û, h̃_min-based κ̃ (docs/concepts.md, "Belief updates"
-    and "The penalty").
+    and "The penalty"), then the error signal's calibration (:func:`calibrate_signal`).
 
     Reads ``model`` (frozen), ``task_loc``, ``task_log_var``, ``h_min``, ``ratio_weight``;
-    writes ``prior``, ``penalty``, ``kappa``. A VampPrior's fit is recorded as
+    writes ``prior``, ``penalty``, ``kappa``, ``signal_calibration``. A VampPrior's fit is recorded as
     ``it<k>/prior``.
 
     Example:
@@ -69,6 +70,11 @@ class FitPenaltyAndPrior(Phase):
         record_fit(state, self.name, result)
         update_kappa(state, context, f"it{self.iteration}/kappa")
         state.iteration(self.iteration)["kappa"] = state.kappa
+        calibration = calibrate_signal(state, context)
+        if calibration is not None:
+            state.iteration(self.iteration)["signal"] = calibration
+            for key, value in calibration.items():
+                context.log_scalar(f"it{self.iteration}/signal_{key}", value, state.completed)
         return state
 
 
