@@ -1,5 +1,5 @@
 """Where the planner's simulated rollouts start and how long they run (docs/concepts.md,
-"Rollouts from the data")."""
+"A model that knows where it is wrong")."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The offline data as the planner sees it: every offline state with the online belief of its
 episode's prefix, as starts of rollouts branched from the data (``sim.start=offline``) and as
-real transitions in SAC's batch (``sac.real_ratio``; docs/concepts.md, "Rollouts from the
-data").
+real transitions in SAC's batch (``sac.real_ratio``; docs/concepts.md, "A model that knows
+where it is wrong").
 
 The belief at step ``t`` of an offline episode is what the run's online updater gives after
 the episode's first ``t`` transitions: the augmented state the planned policy would be in had

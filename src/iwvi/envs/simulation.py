@@ -29,8 +29,9 @@ class SimulationBAMDPEnv(EnvBase):
     horizon. With ``starts`` (:class:`~iwvi.envs.branching.OfflineStarts`), a reset instead
     branches from an offline state drawn uniformly, in the task it was collected in, with the
     belief of its episode's prefix, and ``rollout_length`` steps truncate the rollout (the
-    critic bootstraps there; docs/concepts.md, "Rollouts from the data"). A state that leaves the bound is clipped, ends the episode (``terminated``) and
-    pays the divergence reward (the authors' divergence rule): as its reward
+    critic bootstraps there; docs/concepts.md, "A model that knows where it is wrong"). A
+    state that leaves the bound is clipped, ends the episode (``terminated``) and pays the
+    divergence reward (the authors' divergence rule): as its reward
     (``divergence_mode="set"``) or added to the step's penalised reward (``"add"``). A step
     the reward's cut-off ends (the model is unsure there) is terminated too and pays the
     cut-off reward.
