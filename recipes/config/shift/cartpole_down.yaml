@@ -1,6 +1,6 @@
 # @package _global_
-# Covariate-shift regime "cartpole_down" (docs/results.md, "Where importance weighting
-# matters"): every offline episode starts with the pole hanging (θ ∈ π ± 0.1π), the cart
+# Covariate-shift regime "cartpole_down" (docs/results/covariate-shift.md):
+# every offline episode starts with the pole hanging (θ ∈ π ± 0.1π), the cart
 # near the centre and nearly still; the behaviour stays uniform over the full force range.
 # Only 0.6% of the offline states lie within 0.25π of upright (10.8% with the family's
 # initial law), while the evaluation tasks keep the family's initial law.

@@ -1,6 +1,6 @@
 # @package _global_
-# Covariate-shift regime "pendulum_down_weak" (docs/results.md, "Where importance weighting
-# matters"): every offline episode starts hanging nearly still (θ ∈ π ± 0.1π, |θ̇| <= 0.5)
+# Covariate-shift regime "pendulum_down_weak" (docs/results/covariate-shift.md):
+# every offline episode starts hanging nearly still (θ ∈ π ± 0.1π, |θ̇| <= 0.5)
 # and the uniform behaviour acts in 70% of the torque range. Only 0.12% of the offline states
 # lie within 0.25π of upright (2.5% with the family's initial law and full torques), while
 # the evaluation tasks keep the family's initial law.

@@ -1,5 +1,5 @@
-"""Would another error signal see the model's error where the planner goes? (docs/results.md,
-"Where the penalty is blind").
+"""Would another error signal see the model's error where the planner goes?
+(docs/results/halfcheetah.md, "Where the penalty is blind").
 
 :func:`~iwvi.evaluation.planned_penalty_check` shows where û, a regression fitted on the
 offline data, stays flat: at the pairs a planned policy visits in the model. This module

@@ -1,5 +1,5 @@
 """Is the penalty's error estimate û large where the model is wrong? (eq. 13; docs/concepts.md,
-"The penalty"; docs/results.md, the HalfCheetah section).
+"The penalty"; docs/results/halfcheetah.md, "Where the penalty is blind").
 
 û(s, a, μ_m) regresses the decoder's −log-likelihood on the offline data, so it can only be
 trusted near that data. :func:`planned_penalty_check` measures both, minus h̃_min, at three
