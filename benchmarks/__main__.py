@@ -37,6 +37,11 @@ SUITES = {
     "mujoco": ("benchmarks.bench_mujoco", [], ["--batch", "16"]),
     "belief": ("benchmarks.bench_belief", [], None),
     "joint": ("benchmarks.bench_joint", [], []),
+    "ensemble": (
+        "benchmarks.bench_ensemble",
+        [],
+        ["--transitions", "64", "--blocks", "1", "--timed-epochs", "1", "--timed-steps", "5"],
+    ),
     "peers": (
         "benchmarks.bench_peers",
         [],
