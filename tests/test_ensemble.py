@@ -142,6 +142,9 @@ def test_the_run_calibrates_the_signal_and_the_mm_test_pays_it(tmp_path):
     paid = trainer.context.objective(trainer.state).env.reward
     assert paid.cutoff_threshold == calibration["threshold"]
     assert paid.coef == pytest.approx(trainer.state.kappa * calibration["scale"])
+    record = results["iterations"]["1"]
+    assert record["bound"]["objective"] == record["objective"]["kept"]["mean"]
+    assert record["bound"]["real"] == record["eval"]["mean"]
     restored = copy.deepcopy(trainer.state)
     restored.load_agent_state(trainer.state.agent_state())
     assert restored.signal_calibration == trainer.state.signal_calibration

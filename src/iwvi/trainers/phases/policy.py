@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -23,7 +24,7 @@ from iwvi.trainers.phases.base import Phase, fit_prior, record_fit, update_kappa
 from iwvi.trainers.signal import calibrate_signal
 from iwvi.trainers.state import RunState
 
-__all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "oracle_settings"]
+__all__ = ["Bounds", "Evaluate", "FitPenaltyAndPrior", "Plan", "bound_check", "oracle_settings"]
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,8 @@ class Evaluate(Phase):
     that reads the tasks' true parameters, skipped when the data have none).
 
     Reads the policy, the belief, ``model`` and ``task_loc``; writes ``last_evaluation``,
-    ``results["iterations"][k]["eval"]`` and ``results["iterations"][k]["return_error"]``.
+    ``results["iterations"][k]["eval"]``, ``["bound"]`` (:func:`bound_check`) and
+    ``["return_error"]``.
 
     Example:
         >>> Evaluate("it1/evaluation", iteration=1).hook
@@ -189,6 +191,13 @@ class Evaluate(Phase):
         record = state.iteration(self.iteration)
         record["eval"] = result.summary()
         context.log_scalar(f"it{self.iteration}/eval/return", result.mean, state.completed)
+        bound = bound_check(state, self.iteration)
+        if bound is not None:
+            record["bound"] = bound
+            gap = bound["objective"] - bound["real"]
+            context.log_scalar(
+                f"it{self.iteration}/eval/objective_minus_real", gap, state.completed
+            )
         if "task_params" not in state.data.keys():
             return state  # a dataset without the true parameters: no model-error analysis
         error = planned_return_error(
@@ -202,6 +211,43 @@ class Evaluate(Phase):
         for key in ("return_mae", "return_bias"):
             context.log_scalar(f"it{self.iteration}/eval/{key}", error[key], state.completed)
         return state
+
+
+def bound_check(state: RunState, iteration: int) -> dict[str, Any] | None:
+    """The in-model J of the agent iteration ``iteration`` evaluated, beside its real return:
+    ``objective`` (± ``objective_stderr``; the kept check of its planning, or the previous
+    agent's J when the MM step restored it), ``real`` (± ``real_stderr``) and ``holds``:
+    J ≤ real + 2 s.e. of their difference (the bound is a bound). ``None`` without objective
+    checks.
+
+    Example:
+        >>> from types import SimpleNamespace
+        >>> record = {"objective": {"kept": {"mean": 5.0, "stderr": 1.0}},
+        ...           "eval": {"mean": 4.0, "stderr": 1.0}}
+        >>> bound_check(SimpleNamespace(iteration=lambda k: record), 1)["holds"]
+        True
+    """
+    record = state.iteration(iteration)
+    kept = record.get("objective", {}).get("kept")
+    if kept is None or "eval" not in record:
+        return None
+    mm = record.get("mm")
+    if mm is not None and not mm["accepted"]:
+        previous = state.iteration(iteration - 1).get("bound")
+        if previous is None:
+            return None
+        objective, stderr = mm["objective_previous"], previous["objective_stderr"]
+    else:
+        objective, stderr = kept["mean"], kept["stderr"]
+    real, real_stderr = record["eval"]["mean"], record["eval"]["stderr"]
+    margin = 2 * math.hypot(stderr, real_stderr)
+    return {
+        "objective": objective,
+        "objective_stderr": stderr,
+        "real": real,
+        "real_stderr": real_stderr,
+        "holds": bool(objective <= real + margin),
+    }
 
 
 @dataclass(frozen=True)
