@@ -836,3 +836,45 @@ def test_the_results_layout_is_study_then_task_with_one_archive():
             continue
         assert study.name not in tasks and children and children <= tasks, study
         assert not [p for p in study.iterdir() if p.is_file()], study
+
+
+def _aware_run(two: list[float], joint: list[float], objective: float) -> dict:
+    def it(per_task, mm=None):
+        n = len(per_task)
+        mean = sum(per_task) / n
+        record = {
+            "eval": {"mean": mean, "stderr": 0.5, "per_task": per_task},
+            "objective": {"kept": {"mean": objective, "stderr": 0.5}},
+        }
+        return record if mm is None else {**record, "mm": mm}
+
+    mm = {"model_step": 1.0, "policy_step": 2.0, "iteration_step": 3.0, "accepted": True}
+    return {
+        "bounds": {"random": {"mean": -20.0, "per_task": [-20.0] * len(two)}},
+        "iterations": {"1": it(two), "2": it(joint, mm)},
+        "joint_iteration": 2,
+        "phases": {},
+    }
+
+
+def test_the_aware_table_pairs_joint_with_the_seeds_best_peer_and_marks_the_bound(report, tmp_path):
+    from reporting.aware_tables import aware_table
+
+    results = tmp_path / "results"
+    (results / "default" / "halfcheetah").mkdir(parents=True)
+    (results / "aware_x" / "halfcheetah").mkdir(parents=True)
+    default = _aware_run([0.0, 2.0], [1.0, 3.0], objective=100.0)  # J far above real: ✗
+    aware = _aware_run([0.0, 2.0], [10.0, 14.0], objective=12.0)  # J ≤ real + 2 s.e.: ✓
+    (results / "default" / "halfcheetah" / "joint_seed0.json").write_text(json.dumps(default))
+    (results / "aware_x" / "halfcheetah" / "joint_seed0.json").write_text(json.dumps(aware))
+    for name, per_task in (("td3bc-none", [5.0, 7.0]), ("bc-none", [8.0, 9.0])):
+        peer = {"last": {"per_task": per_task}}
+        path = results / "default" / "halfcheetah" / f"peer-{name}_seed0.json"
+        path.write_text(json.dumps(peer))
+    lines = aware_table(results, "halfcheetah")
+    assert len(lines) == 4  # header, rule, the default run, the aware run
+    default_row, aware_row = lines[2], lines[3]
+    assert "`bc-none`" in aware_row  # mean 8.5 beats TD3+BC's 6.0
+    assert "+3.50 ± 1.50 (joint better)" in aware_row  # differences 2 and 5, task by task
+    assert "100.0 / 1.0 ✗; 100.0 / 2.0 ✗" in default_row
+    assert "12.0 / 1.0 ✗; 12.0 / 12.0 ✓" in aware_row

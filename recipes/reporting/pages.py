@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from reporting.aware_tables import aware_table
 from reporting.figures import RETURN_ERROR_FIGURE, figures_of
 from reporting.joint_tables import TABLE1_LEGEND, header, joint_table, seed_verdict
 from reporting.layout import (
@@ -205,6 +206,10 @@ def _ablations(ctx: Context) -> list[str]:
     return [line for task in MUJOCO_TASKS for line in ablation_table(ctx.results, task)]
 
 
+def _aware(ctx: Context) -> list[str]:
+    return [line for task in MUJOCO_TASKS for line in aware_table(ctx.results, task)]
+
+
 def _penalty(ctx: Context) -> list[str]:
     return [line for task in MUJOCO_TASKS for line in penalty_tables(ctx.results, task)]
 
@@ -352,7 +357,8 @@ PAGES = {
         {"mm": _mm, "iterations": _k_iterations, "budget": _budget},
     ),
     "results/halfcheetah.md": Page(
-        "HalfCheetah", {"tables": _mujoco, "ablations": _ablations, "penalty": _penalty}
+        "HalfCheetah",
+        {"tables": _mujoco, "ablations": _ablations, "aware": _aware, "penalty": _penalty},
     ),
     "results/peers.md": Page("Peers: offline RL on the same data", {"tables": _peers}),
     "results/archive.md": Page("Archive", {"tables": _archive}),

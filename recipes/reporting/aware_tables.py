@@ -1,0 +1,131 @@
+"""The runs of a model that knows where it is wrong (docs/concepts.md): each run of a
+``results/aware_*/<task>/`` study beside the ``preset=default`` run and the best peer of the
+same seed (the same data and evaluation tasks), with the in-model J of each iteration against
+its real return."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from reporting.joint_tables import commit_cell, header, iteration_minutes, mm_cell
+from reporting.layout import DEFAULT, recorded_runs, studies_named
+from reporting.numbers import fmt, joint_return, paired, two_stage_return, verdict
+from reporting.peer_tables import paired_cell
+from reporting.study_tables import gap_closed, run_label, seed_oracle
+
+__all__ = ["AWARE", "AWARE_COLUMNS", "aware_table", "best_peer", "bound_cell", "iteration_bound"]
+
+AWARE = "aware_"
+"""Studies of the model-aware options: ``results/aware_*/<task>/``."""
+
+AWARE_COLUMNS = (
+    *("run", "seed", "two-stage", "joint", "paired joint − two-stage"),
+    *("best peer (last eval.)", "paired joint − peer", "gap closed: joint"),
+    *("J / real return per iteration", "MM step: model + policy = iteration", "minutes"),
+    "commit",
+)
+
+
+def best_peer(results: Path, study: str, task: str, seed: int) -> tuple[str, list[float]] | None:
+    """The peer of ``study``'s ``seed`` with the highest mean return at its last evaluation,
+    and its per-task returns (``None`` without peers).
+
+    Example:
+        >>> best_peer(Path("/nonexistent"), "default", "halfcheetah", 0) is None
+        True
+    """
+    found = []
+    for path in sorted((results / study / task).glob(f"peer-*_seed{seed}.json")):
+        peer = json.loads(path.read_text())
+        per_task = peer["last"]["per_task"]
+        name = path.stem.rsplit("_seed", 1)[0][len("peer-") :]
+        found.append((sum(per_task) / len(per_task), name, per_task))
+    if not found:
+        return None
+    _, name, per_task = max(found)
+    return name, per_task
+
+
+def iteration_bound(iteration: dict) -> dict | None:
+    """An iteration's J beside its real return: its recorded ``bound``, else (runs made
+    before it was recorded) its kept check's J against its evaluation.
+
+    Example:
+        >>> it = {"objective": {"kept": {"mean": 5.0, "stderr": 1.0}},
+        ...       "eval": {"mean": 4.0, "stderr": 1.0}}
+        >>> iteration_bound(it)["holds"]
+        True
+    """
+    if "bound" in iteration:
+        return iteration["bound"]
+    kept, real = iteration.get("objective", {}).get("kept"), iteration.get("eval")
+    if kept is None or real is None:
+        return None
+    margin = 2 * math.hypot(kept["stderr"], real["stderr"])
+    return {
+        "objective": kept["mean"],
+        "real": real["mean"],
+        "holds": kept["mean"] <= real["mean"] + margin,
+    }
+
+
+def bound_cell(result: dict) -> str:
+    """``J / real`` of each evaluated iteration, ``J ≤ real + 2 s.e.`` marked ✓ (else ✗).
+
+    Example:
+        >>> its = {"1": {"bound": {"objective": 50.0, "real": 10.0, "holds": False}}}
+        >>> bound_cell({"iterations": its})
+        '50.0 / 10.0 ✗'
+    """
+    cells = []
+    for k in sorted(result["iterations"], key=int):
+        bound = iteration_bound(result["iterations"][k])
+        if bound is not None:
+            mark = "✓" if bound["holds"] else "✗"
+            cells.append(f"{bound['objective']:.1f} / {bound['real']:.1f} {mark}")
+    return "; ".join(cells) or "—"
+
+
+def aware_table(results: Path, task: str) -> list[str]:
+    """One row per run of every ``results/aware_*/<task>/`` study, after the
+    ``preset=default`` runs of the same seeds; the best peer is that seed's, from the
+    ``preset=default`` study (the same offline data and evaluation tasks)."""
+    studies = [
+        s for s in studies_named(results, AWARE) if recorded_runs(results / s, task, "joint")
+    ]
+    if not studies:
+        return []
+    seeds = sorted({seed for s in studies for seed, _ in recorded_runs(results / s, task, "joint")})
+    rows = [(DEFAULT, seed, r) for seed, r in recorded_runs(results / DEFAULT, task, "joint")]
+    rows = [row for row in rows if row[1] in seeds]
+    rows += [(s, seed, r) for s in studies for seed, r in recorded_runs(results / s, task, "joint")]
+    lines = header(AWARE_COLUMNS)
+    for study, seed, r in rows:
+        its = sorted(r["iterations"], key=int)
+        mm = "; ".join(mm_cell(r["iterations"][k]) for k in its[1:] if "mm" in r["iterations"][k])
+        mean, se = paired(r)
+        peer = best_peer(results, DEFAULT, task, seed)
+        peer_cells = "— | —"
+        if peer is not None:
+            name, per_task = peer
+            diff, diff_se = paired_cell(r, per_task)
+            peer_cells = (
+                f"{fmt(sum(per_task) / len(per_task), signed=True)} (`{name}`) | "
+                f"{fmt(diff, diff_se, signed=True)} ({verdict(diff, diff_se)})"
+            )
+        found = seed_oracle(results, study, task, seed, r)
+        gap = (
+            "—"
+            if found is None
+            else fmt(gap_closed(results, study, task, r, joint_return(r), seed))
+        )
+        minutes = sum(iteration_minutes(r, k) for k in its)
+        lines.append(
+            f"| {run_label(r, study)} | {seed} | {fmt(two_stage_return(r), signed=True)} | "
+            f"{fmt(joint_return(r), signed=True)} | {fmt(mean, se, signed=True)} "
+            f"({verdict(mean, se)}) | {peer_cells} | {gap} | {bound_cell(r)} | {mm or '—'} | "
+            f"{minutes:.1f} | {commit_cell(r)} |"
+        )
+    return lines
