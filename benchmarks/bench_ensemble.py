@@ -5,10 +5,11 @@ dims, 6 actions, z_dim 2, decoder hidden 200, the grid belief, B = 8 envs, 256×
   disagreement penalty and the cut-off, against ``K = 1`` with û (the ratio is K = 7 / K = 1:
   the target is ≥ 0.75); and with rollouts branched from the data plus half the batch real,
   against full-horizon rollouts from the initial law.
-- Model fit: seconds per VAE epoch and per step of the members' refit, measured here, then
-  the fit's time with and without the members at a run's counts (``--epochs``: the VAE fit's
-  epochs, 2,433 on HalfCheetah seed 0; ``--member-steps``: ``model.ensemble_steps``). The
-  ratio is with / without (the target is ≤ 2).
+- Model fit: seconds per VAE epoch and per step of the members' fit, measured here, then a
+  run's model fits with and without the members at its counts (``--epochs``: the first VAE
+  fit's epochs, 2,433 on HalfCheetah seed 0; ``--refits`` weighted fits of
+  ``--refit-epochs`` epochs, 5 × 100; the members' ``model.ensemble_steps`` and
+  ``ensemble_refit_steps``). The ratio is with / without (the target is ≤ 2).
 
 Planning blocks are interleaved between the three ways and the best block of each is kept.
 
@@ -137,6 +138,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--blocks", type=int, default=3)
     parser.add_argument("--epochs", type=int, default=2433)
     parser.add_argument("--member-steps", type=int, default=ModelConfig().ensemble_steps)
+    parser.add_argument("--refit-steps", type=int, default=ModelConfig().ensemble_refit_steps)
+    parser.add_argument("--refits", type=int, default=5, help="weighted refits of a run")
+    parser.add_argument("--refit-epochs", type=int, default=100)
     parser.add_argument("--timed-epochs", type=int, default=20)
     parser.add_argument("--timed-steps", type=int, default=200)
     args = parser.parse_args(argv)
@@ -147,8 +151,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     planners = {name: planner_of(family, data, *way) for name, way in ways.items()}
     rate = best_rates(planners, args.transitions, args.blocks)
     per_epoch, per_step = fit_seconds(family, data, args.timed_epochs, args.timed_steps)
-    alone = per_epoch * args.epochs
-    with_members = alone + per_step * args.member_steps
+    alone = per_epoch * (args.epochs + args.refits * args.refit_epochs)
+    with_members = alone + per_step * (args.member_steps + args.refits * args.refit_steps)
     rows = [
         comparison_row(
             "planning, K = 7 disagreement + cut-off (transitions/s)",
@@ -165,7 +169,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
             ratio=rate["branched"] / rate["K1"],
         ),
         comparison_row(
-            f"model fit, VAE ({args.epochs} epochs) + members ({args.member_steps} steps) (s)",
+            f"a run's model fits, VAE + members ({args.member_steps} + {args.refits} × "
+            f"{args.refit_steps} steps) (s)",
             with_members,
             alone,
             "the VAE fit alone",

@@ -37,8 +37,13 @@ class ModelConfig:
     """decoders K: the primary (fitted with the encoder by the ELBO; the dynamics and the
     belief's likelihood) and K − 1 members, each refitted on its own bootstrap after every
     model fit, that measure where the model is unsure (``penalty.signal``); 1: one decoder"""
-    ensemble_steps: int = 3000
-    """Adam steps (batches of 512, lr 1e-3) of each refit of the K − 1 members"""
+    ensemble_steps: int = 20_000
+    """Adam steps (batches of 512) of the members' first fit, from their initialisation"""
+    ensemble_refit_steps: int = 2_000
+    """Adam steps of each later refit, which continues from the members' current weights"""
+    ensemble_lr: float = 3e-3
+    """Adam's learning rate of the members' fits (20k steps at 3e-3 fit the offline data as
+    well as the primary decoder on HalfCheetah; 3k at 1e-3 left them 4–11 nats worse)"""
 
     def __post_init__(self) -> None:
         check_field(self, "z_dim", self.z_dim >= 1, "an integer >= 1")
@@ -49,3 +54,5 @@ class ModelConfig:
         check_field(self, "min_log_var", math.isfinite(self.min_log_var), "a finite float")
         check_field(self, "ensemble", self.ensemble >= 1, "an integer >= 1")
         check_field(self, "ensemble_steps", self.ensemble_steps >= 1, ">= 1")
+        check_field(self, "ensemble_refit_steps", self.ensemble_refit_steps >= 1, ">= 1")
+        check_field(self, "ensemble_lr", self.ensemble_lr > 0, "> 0")

@@ -36,7 +36,8 @@ class FitModel(Phase):
     Reads ``data`` (and ``ratio``, ``task_loc`` when weighted: ŵ^α on the offline
     transitions, frozen); writes ``model``, ``task_loc``, ``task_log_var``, ``h_min`` (and
     ``prior`` with ``fit_prior``). An ensemble's members are then refitted on their
-    bootstraps (with the same weights), with the new encodings.
+    bootstraps (with the same weights), with the new encodings: ``model.ensemble_steps``
+    from their initialisation the first time, ``model.ensemble_refit_steps`` after.
     The weighted fit warm-starts from the current model.
 
     Example:
@@ -74,12 +75,14 @@ class FitModel(Phase):
         record_fit(state, self.name, result)
         encode_tasks(state, config.penalty.h_min_z, config.seed)
         if state.model.members is not None:
+            first = not any("members" in record for record in state.results["phases"].values())
+            steps = config.model.ensemble_steps if first else config.model.ensemble_refit_steps
             seed = config.seed + zlib.crc32(self.name.encode())
             nv = state.num_validation
             fit = fit_members(
-                state.model, train, state.task_loc[nv:], config.model.ensemble_steps, seed
+                state.model, train, state.task_loc[nv:], steps, seed, lr=config.model.ensemble_lr
             )
-            state.phase_record(self.name)["members"] = fit
+            state.phase_record(self.name)["members"] = {**fit, "steps": steps}
             context.log_scalar(f"{self.name}/members_nll", fit["nll_after"], state.completed)
         if self.fit_prior:
             fit_prior(state, context, f"{self.name}/prior")
