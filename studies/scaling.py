@@ -297,7 +297,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--only", nargs="*", default=None, help="piece:axis[:variant] ...")
     parser.add_argument("--budget", type=float, default=0.3, help="seconds of repeats per point")
-    parser.add_argument("--out", type=Path, default=ROOT / "studies" / "scaling.json")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "scaling" / "pendulum" / "scaling.json"
+    )
     parser.add_argument("--plot", type=Path, default=ROOT / "docs" / "figures" / "scaling.png")
     parser.add_argument("--worker", nargs=4, metavar=("PIECE", "AXIS", "VARIANT", "VALUES"))
     args = parser.parse_args(argv)

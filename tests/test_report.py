@@ -1,4 +1,5 @@
 import importlib.util
+import itertools
 import json
 import re
 import shutil
@@ -878,3 +879,52 @@ def test_the_aware_table_pairs_joint_with_the_seeds_best_peer_and_marks_the_boun
     assert "+3.50 ± 1.50 (joint better)" in aware_row  # differences 2 and 5, task by task
     assert "100.0 / 1.0 ✗; 100.0 / 2.0 ✗" in default_row
     assert "12.0 / 1.0 ✗; 12.0 / 12.0 ✓" in aware_row
+
+
+def _scaling_point(axis: str, value: int, seconds: float, mem_mb: float) -> dict:
+    sizes = {"B": 256, "z": 1} if axis == "z_dim" else {"N": 50, "z": 1}
+    sizes[{"z_dim": "z"}.get(axis, axis)] = value
+    units = sizes["B"] if axis == "z_dim" else value * sizes["N"]
+    return {
+        "piece": "belief" if axis == "z_dim" else "elbo",
+        "variant": "grid" if axis == "z_dim" else "",
+        "axis": axis,
+        "value": value,
+        "sizes": sizes,
+        "seconds": seconds,
+        "us_per_unit": 1e6 * seconds / units,
+        "unit": "env" if axis == "z_dim" else "transition",
+        "mem_mb": mem_mb,
+    }
+
+
+def test_the_scaling_table_is_written_from_the_study_s_json(report, tmp_path):
+    """One row per fit of ``results/scaling/<task>/scaling.json``, on the model-studies page:
+    the axis' range, the slopes over sizes (per added dimension for ``z_dim``), the memory."""
+    from reporting.model_study_tables import SCALING
+
+    m_points = [_scaling_point("M", m, 1e-5 * m, 0.01 * m) for m in (10, 100, 1000)]
+    z_times = (0.001, 0.004, 0.02)
+    z_points = [_scaling_point("z_dim", d, t, 10.0 * d) for d, t in enumerate(z_times, 1)]
+    fits = [
+        {"piece": "elbo", "variant": "", "axis": "M", "time_slope": 1.0, "time_slope_upper": 0.9},
+        {"piece": "belief", "variant": "grid", "axis": "z_dim"}
+        | {"time_slope": 2.0, "time_slope_upper": 2.5},
+    ]
+    results, docs = tmp_path / "results", tmp_path / "docs"
+    (results / SCALING).parent.mkdir(parents=True)
+    (results / SCALING).write_text(json.dumps({"points": m_points + z_points, "fits": fits}))
+    (tmp_path / "runs").mkdir()
+    report.main(["--runs", str(tmp_path / "runs"), "--results", str(results), "--docs", str(docs)])
+    page = (docs / "results" / "model-studies.md").read_text()
+    rows = _table_rows(page, "piece")
+    assert [r[0] for r in rows] == ["ELBO step", "grid belief"]
+    m_row, z_row = rows
+    first, last = m_points[0], m_points[-1]
+    assert m_row[2] == f"{first['value']:,} → {last['value']:,}"
+    assert m_row[5] == f"{fits[0]['time_slope']:.2f} / {fits[0]['time_slope_upper']:.2f}"
+    assert m_row[6].startswith(f"{last['mem_mb']:.0f} MB (≈ ")
+    per_dim = [b / a for a, b in itertools.pairwise(z_times)]
+    assert z_row[5] == " and ".join(f"×{f:.1f}" for f in per_dim) + " per dim"
+    assert z_row[1].startswith(f"z_dim (B = {z_points[0]['sizes']['B']}")
+    assert f"`{Path('results', SCALING).as_posix()}`" in page

@@ -29,6 +29,7 @@ from reporting.layout import (
     shift_regimes,
     studies_named,
 )
+from reporting.model_study_tables import SCALING_STUDY, scaling_table
 from reporting.numbers import fmt, joint_return, mean_se, paired, two_stage_return
 from reporting.peer_tables import PEER_PREFIX, peer_names, peer_studies
 from reporting.plots import GAP_FIGURE, PLANNING_FIGURE, gap_bars, planning_curves
@@ -52,7 +53,7 @@ __all__ = [
     "studies_on",
 ]
 
-NOT_STUDIES = (ARCHIVE, ORACLE, PENALTY_CHECK)
+NOT_STUDIES = (ARCHIVE, ORACLE, PENALTY_CHECK, SCALING_STUDY)
 
 
 @dataclass(frozen=True)
@@ -218,6 +219,10 @@ def _peers(ctx: Context) -> list[str]:
     return peer_studies(ctx.results)
 
 
+def _scaling(ctx: Context) -> list[str]:
+    return scaling_table(ctx.results)
+
+
 def _archive(ctx: Context) -> list[str]:
     lines = ["Layout as in Table 1 (docs/results/table1.md)."]
     for study, title, note in archived_studies(ctx.results):
@@ -361,6 +366,7 @@ PAGES = {
         {"tables": _mujoco, "ablations": _ablations, "aware": _aware, "penalty": _penalty},
     ),
     "results/peers.md": Page("Peers: offline RL on the same data", {"tables": _peers}),
+    "results/model-studies.md": Page("Model studies", {"scaling": _scaling}),
     "results/archive.md": Page("Archive", {"tables": _archive}),
 }
 """Each page of ``docs/`` the report writes, by its path under ``docs/``: its title (for a
