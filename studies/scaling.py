@@ -17,7 +17,7 @@ short budget per point. ``fit`` gives the log-log slope of time per call against
 over all points and over the upper half (the asymptotic growth: 1 = linear).
 
     python -m studies.scaling                 # everything (~5-10 minutes on 2 busy cores)
-    python -m studies.scaling --quick         # small sizes, a smoke check
+    python -m studies.scaling --quick --out /tmp/scaling.json  # small sizes, a smoke check
     python -m studies.scaling --only elbo:M belief:B
 """
 
