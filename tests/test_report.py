@@ -877,8 +877,8 @@ def test_the_aware_table_pairs_joint_with_the_seeds_best_peer_and_marks_the_boun
     default_row, aware_row = lines[2], lines[3]
     assert "`bc-none`" in aware_row  # mean 8.5 beats TD3+BC's 6.0
     assert "+3.50 ± 1.50 (joint better)" in aware_row  # differences 2 and 5, task by task
-    assert "100.0 / 1.0 ✗; 100.0 / 2.0 ✗" in default_row
-    assert "12.0 / 1.0 ✗; 12.0 / 12.0 ✓" in aware_row
+    assert "100.00 / 1.00 ✗; 100.00 / 2.00 ✗" in default_row
+    assert "12.00 / 1.00 ✗; 12.00 / 12.00 ✓" in aware_row
 
 
 def _scaling_point(axis: str, value: int, seconds: float, mem_mb: float) -> dict:

@@ -77,14 +77,14 @@ def bound_cell(result: dict) -> str:
     Example:
         >>> its = {"1": {"bound": {"objective": 50.0, "real": 10.0, "holds": False}}}
         >>> bound_cell({"iterations": its})
-        '50.0 / 10.0 ✗'
+        '50.00 / 10.00 ✗'
     """
     cells = []
     for k in sorted(result["iterations"], key=int):
         bound = iteration_bound(result["iterations"][k])
         if bound is not None:
             mark = "✓" if bound["holds"] else "✗"
-            cells.append(f"{bound['objective']:.1f} / {bound['real']:.1f} {mark}")
+            cells.append(f"{fmt(bound['objective'])} / {fmt(bound['real'])} {mark}")
     return "; ".join(cells) or "—"
 
 

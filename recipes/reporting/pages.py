@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from reporting.aware_tables import aware_table
+from reporting.aware_tables import AWARE, aware_table
 from reporting.figures import RETURN_ERROR_FIGURE, figures_of
 from reporting.joint_tables import TABLE1_LEGEND, header, joint_table, seed_verdict
 from reporting.layout import (
@@ -277,8 +277,9 @@ def at_a_glance(results: Path) -> list[str]:
 
 
 def _glance_studies(results: Path) -> list[str]:
-    """The studies of the front page: all current ones but the ablations (their own table)."""
-    return [s for s in current_studies(results) if not s.startswith(ABLATION)]
+    """The studies of the front page: all current ones but the ablations and the model-aware
+    studies (each has its own table on its task's page)."""
+    return [s for s in current_studies(results) if not s.startswith((ABLATION, AWARE))]
 
 
 def _best_peer_gap(results: Path, study: str, task: str, joints: dict) -> str:

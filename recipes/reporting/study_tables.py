@@ -45,12 +45,17 @@ __all__ = [
 PENALTY_CHECK = "penalty_check"
 """``results/penalty_check/<task>/<name>.json``: what ``recipes/penalty_check.py --out`` wrote."""
 
-_NOT_SETTINGS = ("task=", "seed=", "threads=", "run_dir=", "'run_dir=")
+_NOT_SETTINGS = (
+    *("task=", "seed=", "threads=", "run_dir=", "'run_dir=", "progress=", "logger."),
+    *("checkpoint_every=", "hooks=", "overwrite="),
+)
+"""Overrides that change how a run is watched or where it lives, not what it does."""
 
 
 def run_label(result: dict, study: str) -> str:
-    """The overrides a run was started with, besides its task, seed, threads and run
-    directory (``preset=default`` where none; the study's name for a run without provenance).
+    """The overrides a run was started with, besides its task, seed and the runtime-only
+    settings (threads, run directory, progress, logger, checkpoints, hooks, overwrite;
+    ``preset=default`` where none; the study's name for a run without provenance).
 
     Example:
         >>> cmd = "recipes/joint_opt.py task=halfcheetah seed=0 penalty.c=10.0 threads=1"
