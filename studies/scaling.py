@@ -38,6 +38,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from iwvi.trainers.provenance import git_state
+
 ROOT = Path(__file__).resolve().parents[1]
 S_DIM, A_DIM = 2, 1
 
@@ -335,7 +337,8 @@ def main(argv: list[str] | None = None) -> dict:
     print()
     print_table(growth, list(growth[0]))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    result = {"points": rows, "fits": growth}
+    commit, dirty = git_state()
+    result = {"points": rows, "fits": growth, "provenance": {"commit": commit, "dirty": dirty}}
     args.out.write_text(json.dumps(result, indent=2))
     plot(rows, args.plot)
     print(f"written: {args.out}, {args.plot}")
