@@ -10,10 +10,10 @@ import math
 from pathlib import Path
 
 from reporting.joint_tables import commit_cell, header, iteration_minutes, mm_cell
-from reporting.layout import DEFAULT, recorded_runs, studies_named
+from reporting.layout import DEFAULT
 from reporting.numbers import fmt, joint_return, paired, two_stage_return, verdict
 from reporting.peer_tables import paired_cell
-from reporting.study_tables import gap_closed, run_label, seed_oracle
+from reporting.study_tables import gap_closed, run_label, seed_oracle, study_rows
 
 __all__ = ["AWARE", "AWARE_COLUMNS", "aware_table", "best_peer", "bound_cell", "iteration_bound"]
 
@@ -92,15 +92,9 @@ def aware_table(results: Path, task: str) -> list[str]:
     """One row per run of every ``results/aware_*/<task>/`` study, after the
     ``preset=default`` runs of the same seeds; the best peer is that seed's, from the
     ``preset=default`` study (the same offline data and evaluation tasks)."""
-    studies = [
-        s for s in studies_named(results, AWARE) if recorded_runs(results / s, task, "joint")
-    ]
-    if not studies:
+    rows = study_rows(results, task, AWARE)
+    if not rows:
         return []
-    seeds = sorted({seed for s in studies for seed, _ in recorded_runs(results / s, task, "joint")})
-    rows = [(DEFAULT, seed, r) for seed, r in recorded_runs(results / DEFAULT, task, "joint")]
-    rows = [row for row in rows if row[1] in seeds]
-    rows += [(s, seed, r) for s in studies for seed, r in recorded_runs(results / s, task, "joint")]
     lines = header(AWARE_COLUMNS)
     for study, seed, r in rows:
         its = sorted(r["iterations"], key=int)

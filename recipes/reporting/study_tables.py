@@ -40,6 +40,7 @@ __all__ = [
     "penalty_tables",
     "run_label",
     "seed_oracle",
+    "study_rows",
 ]
 
 PENALTY_CHECK = "penalty_check"
@@ -136,18 +137,33 @@ ABLATION_COLUMNS = (
 )
 
 
-def ablation_table(results: Path, task: str) -> list[str]:
-    """One row per run of every ``results/ablation_*/<task>/`` study, after the
-    ``preset=default`` runs of the same seeds (the same data and evaluation tasks)."""
+def study_rows(results: Path, task: str, prefix: str) -> list[tuple[str, int, dict]]:
+    """``(study, seed, joint result)`` of every run of the ``results/<prefix>*/<task>/``
+    studies, after the ``preset=default`` runs of the same seeds (the same data and evaluation
+    tasks); empty when no such study has a run.
+
+    Example:
+        >>> study_rows(Path("/nonexistent"), "halfcheetah", "ablation_")
+        []
+    """
     studies = [
-        s for s in studies_named(results, ABLATION) if recorded_runs(results / s, task, "joint")
+        s for s in studies_named(results, prefix) if recorded_runs(results / s, task, "joint")
     ]
     if not studies:
         return []
-    seeds = sorted({seed for s in studies for seed, _ in recorded_runs(results / s, task, "joint")})
+    runs = {s: recorded_runs(results / s, task, "joint") for s in studies}
+    seeds = {seed for found in runs.values() for seed, _ in found}
     rows = [(DEFAULT, seed, r) for seed, r in recorded_runs(results / DEFAULT, task, "joint")]
     rows = [row for row in rows if row[1] in seeds]
-    rows += [(s, seed, r) for s in studies for seed, r in recorded_runs(results / s, task, "joint")]
+    return rows + [(s, seed, r) for s in studies for seed, r in runs[s]]
+
+
+def ablation_table(results: Path, task: str) -> list[str]:
+    """One row per run of every ``results/ablation_*/<task>/`` study, after the
+    ``preset=default`` runs of the same seeds (the same data and evaluation tasks)."""
+    rows = study_rows(results, task, ABLATION)
+    if not rows:
+        return []
     lines = header(ABLATION_COLUMNS)
     for study, seed, r in rows:
         its = sorted(r["iterations"], key=int)
