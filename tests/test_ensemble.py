@@ -124,6 +124,8 @@ def test_a_disagreement_signal_needs_an_ensemble():
         RunConfig(penalty=PenaltyConfig(signal="disagreement"))
     with pytest.raises(ValueError, match="cutoff_quantile"):
         PenaltyConfig(cutoff_quantile=1.5)
+    with pytest.raises(ValueError, match="cutoff_quantile"):
+        PenaltyConfig(cutoff_quantile=0.0)
 
 
 def test_the_run_calibrates_the_signal_and_the_mm_test_pays_it(tmp_path):
@@ -150,10 +152,11 @@ def test_the_run_calibrates_the_signal_and_the_mm_test_pays_it(tmp_path):
     assert restored.signal_calibration == trainer.state.signal_calibration
 
 
-def test_the_cutoff_threshold_is_the_stated_quantile_of_the_offline_signal(tmp_path):
+@pytest.mark.parametrize("quantile", [0.8, 1.0])
+def test_the_cutoff_threshold_is_the_stated_quantile_of_the_offline_signal(tmp_path, quantile):
     config = tiny_config(outer=1)
     config = dataclasses.replace(
-        config, penalty=dataclasses.replace(config.penalty, cutoff_quantile=0.8)
+        config, penalty=dataclasses.replace(config.penalty, cutoff_quantile=quantile)
     )
     trainer = make_trainer(config, tmp_path)
     trainer.train()
@@ -171,5 +174,8 @@ def test_the_cutoff_threshold_is_the_stated_quantile_of_the_offline_signal(tmp_p
     )
     with torch.no_grad():
         u = state.penalty(inputs)["penalty"].flatten()
-    above = (u > state.signal_calibration["threshold"]).float().mean()
-    assert abs(float(above) - 0.2) < 0.02
+    threshold = state.signal_calibration["threshold"]
+    above = (u > threshold).float().mean()
+    assert abs(float(above) - (1 - quantile)) < 0.02
+    if quantile == 1.0:  # the largest offline value: no offline step is cut
+        assert threshold == pytest.approx(float(u.max()), rel=1e-6)

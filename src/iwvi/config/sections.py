@@ -175,12 +175,13 @@ class PenaltyConfig:
     cutoff_quantile: float | None = None
     """a simulated step whose signal exceeds this quantile of its values on the offline
     transitions ends the episode (terminated) and pays the worst offline reward / (1 − γ),
-    the value of staying at the worst forever; None: no cut-off"""
+    the value of staying at the worst forever; 1: above the largest value on the data (the
+    rule of MOReL's halt); None: no cut-off"""
 
     def __post_init__(self) -> None:
         check_field(self, "signal", self.signal in PENALTY_SIGNALS, f"one of {PENALTY_SIGNALS}")
         quantile = self.cutoff_quantile
-        check_field(self, "cutoff_quantile", quantile is None or 0 < quantile < 1, "in (0, 1)")
+        check_field(self, "cutoff_quantile", quantile is None or 0 < quantile <= 1, "in (0, 1]")
         check_field(self, "c", self.c >= 0, ">= 0")
         check_field(self, "state_bound_factor", self.state_bound_factor > 0, "> 0")
         modes = ("set", "add")
