@@ -105,6 +105,12 @@ class SACConfig:
     """Fraction of every gradient step's batch drawn from the real transitions the planner is
     given (the offline data with their prefix beliefs, :func:`~iwvi.envs.offline_transitions`),
     the rest from the replay of simulated ones; ``round(real_ratio × batch_size)`` each."""
+    bc_alpha: float | None = None
+    """Behaviour regularisation on the real rows of every batch (needs ``real_ratio > 0``):
+    the actor's loss adds ``mean|Q(s, a)| / bc_alpha · ‖π̄(s) − a‖²`` there, the balance of
+    TD3+BC (Fujimoto & Gu, 2021, whose α is 2.5), with ``π̄`` the actor's deterministic
+    action; ``None``: SAC's actor loss alone (docs/concepts.md, "A model that knows where it
+    is wrong")."""
 
     def __post_init__(self) -> None:
         positive = ("actor_lr", "critic_lr", "alpha", "batch_size", "utd_ratio")
@@ -120,6 +126,9 @@ class SACConfig:
             0 <= self.real_ratio < 1 and self.real_batch < self.batch_size,
             "in [0, 1), leaving simulated transitions in every batch",
         )
+        if self.bc_alpha is not None:
+            check_field(self, "bc_alpha", self.bc_alpha > 0, "> 0 or None")
+            check_field(self, "bc_alpha", self.real_batch > 0, "None unless real_ratio > 0")
         check_field(self, "warmup_transitions", self.warmup_transitions >= 0, ">= 0")
         if self.buffer_size is not None:
             check_field(self, "buffer_size", self.buffer_size >= self.batch_size, ">= batch_size")

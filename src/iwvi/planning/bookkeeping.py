@@ -278,15 +278,20 @@ class RunningSums:
         self.updates = int(state["updates"])
 
     def means(self) -> dict[str, float]:
-        """``reward``, ``episode_return`` (NaN if no episode ended), ``loss_actor`` and
-        ``loss_qvalue`` (NaN before the first update), averaged over the steps added."""
+        """``reward``, ``episode_return`` (NaN if no episode ended), ``loss_actor``,
+        ``loss_qvalue`` (NaN before the first update) and any other loss the updates returned,
+        averaged over the steps added."""
         nan = float("nan")
         episodes = self.episodes.item()
         out = {
             "reward": self.reward.item() / max(self.steps, 1),
             "episode_return": self.returns.item() / episodes if episodes else nan,
         }
-        for key in ("loss_actor", "loss_qvalue"):
+        for key in (
+            "loss_actor",
+            "loss_qvalue",
+            *sorted(set(self.losses) - {"loss_actor", "loss_qvalue"}),
+        ):
             value = self.losses.get(key)
             out[key] = value.item() / self.updates if value is not None else nan
         return out

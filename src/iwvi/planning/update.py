@@ -12,7 +12,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey, unravel_key
 from torch import nn
 from torchrl.data import ReplayBuffer
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from iwvi.config.sac import COMPILE_MIN_UPDATES, SACConfig
@@ -137,6 +137,8 @@ class SACUpdate:
             order) instead of one step on both losses of the same networks.
         graphed: capture the fused update as a CUDA graph (CUDA only; its Adam must be
             ``capturable``) after three eager warm-up updates, then replay it.
+        bc_alpha: behaviour regularisation of the actor on each batch's real rows
+            (:meth:`behaviour_grads`); ``None``: SAC's actor loss alone.
 
     Example:
         >>> from iwvi.planning import SACConfig
@@ -160,7 +162,11 @@ class SACUpdate:
         bf16: bool = False,
         critic_first: bool = False,
         graphed: bool = False,
+        bc_alpha: float | None = None,
     ) -> None:
+        if graphed and bc_alpha is not None:
+            raise ValueError("bc_alpha: the behaviour term is not part of a captured CUDA graph")
+        self.bc_alpha = bc_alpha
         self.loss_module, self.optimizer = loss_module, optimizer
         self.target_updater, self.fused, self.features = target_updater, fused, features
         self.obs_keys, self.action_key = list(obs_keys), action_key
@@ -203,6 +209,7 @@ class SACUpdate:
         fused = config.update == "fused"
         critic_first = config.update_order == "critic_first"
         graphed = config.cuda_graph and device.type == "cuda" and fused and not critic_first
+        graphed = graphed and config.bc_alpha is None
         lrs = config.actor_lr, config.critic_lr
         optimizer = make_sac_optimizer(loss, *lrs, fused=fused, capturable=graphed)
         bf16 = fused and (native_bf16(device) if config.bf16 is None else config.bf16)
@@ -224,6 +231,7 @@ class SACUpdate:
             bf16,
             critic_first,
             graphed,
+            config.bc_alpha,
         )
 
     def __call__(
@@ -236,7 +244,10 @@ class SACUpdate:
     ) -> dict[str, torch.Tensor]:
         """Takes ``num_updates`` steps, each on ``real_batch`` transitions of ``real`` and the
         rest of its batch from ``replay_buffer`` (:func:`draw_batches`); returns the mean
-        ``loss_actor`` and ``loss_qvalue`` (device tensors, not synced)."""
+        ``loss_actor`` and ``loss_qvalue`` (and ``loss_bc`` with ``bc_alpha``; device tensors,
+        not synced)."""
+        if self.bc_alpha is not None and not real_batch:
+            raise ValueError("bc_alpha needs real transitions in every batch (real_batch > 0)")
         batch = draw_batches(replay_buffer, num_updates, self.batch_size, real, real_batch)
         if self.fused is not None:
             batches = SACBatch.from_tensordict(batch, self.obs_keys, self.action_key)
@@ -254,12 +265,32 @@ class SACUpdate:
                     losses = self.fused(SACBatch(*(x[i] for x in batches)), between=between)
                 else:
                     losses = self.sacloss_backward(batch[i])
+                if self.bc_alpha is not None:
+                    losses["loss_bc"] = self.behaviour_grads(batch[i, :real_batch])
                 if not self.graphed:
                     self.optimizer.step()  # after step_critics: the actor's step alone
                     self.target_updater.step()
                 for key, value in losses.items():
                     total[key] = total[key] + value if key in total else value
         return {key: value / num_updates for key, value in total.items()}
+
+    def behaviour_grads(self, real: TensorDictBase) -> torch.Tensor:
+        """Adds to the actor's gradients those of TD3+BC's behaviour term (Fujimoto & Gu,
+        2021) on the real rows ``real``: ``mean|Q(s, a)| / bc_alpha · mean ‖π̄(s) − a‖²``,
+        with ``π̄(s)`` the actor's deterministic action (its ``TanhNormal``'s
+        ``deterministic_sample``: the tanh of its mean, in the action bounds) and ``Q`` the
+        first critic, detached. TD3+BC scales the Q term by
+        ``bc_alpha / mean|Q|`` and leaves the squared error alone; scaling the squared error
+        instead keeps SAC's actor loss as it is and the same balance between the two. Returns
+        the squared error (detached)."""
+        loss = self.loss_module
+        with torch.no_grad(), loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+            q_scale = loss.qvalue_network(real.clone(False))["state_action_value"].abs().mean()
+        with set_exploration_type(ExplorationType.DETERMINISTIC):  # the actor's own parameters
+            mean_action = loss.actor_network(real.exclude(self.action_key))[self.action_key]
+        error = (mean_action - real[self.action_key]).square().sum(-1).mean()
+        (q_scale / self.bc_alpha * error).backward()
+        return error.detach()
 
     @property
     def compiled(self) -> bool:
