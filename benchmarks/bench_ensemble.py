@@ -4,7 +4,8 @@ dims, 6 actions, z_dim 2, decoder hidden 200, the grid belief, B = 8 envs, 256×
 - Planning: transitions/s of a planning phase's learning part with ``model.ensemble=7``, the
   disagreement penalty and the cut-off, against ``K = 1`` with û (the ratio is K = 7 / K = 1:
   the target is ≥ 0.75); and with rollouts branched from the data plus half the batch real,
-  against full-horizon rollouts from the initial law.
+  against full-horizon rollouts from the initial law; and the same with TD3+BC's behaviour
+  term on the real rows (``sac.bc_alpha``), against it without.
 - Model fit: seconds per VAE epoch and per step of the members' fit, measured here, then a
   run's model fits with and without the members at its counts (``--epochs``: the first VAE
   fit's epochs, 2,433 on HalfCheetah seed 0; ``--refits`` weighted fits of
@@ -73,7 +74,7 @@ def model_of(family, ensemble: int) -> BAMDPModel:
     return BAMDPModel(family.state_dim, family.action_dim, config, family.angle_dims)
 
 
-def planner_of(family, data, ensemble: int, branched: bool) -> SACPlanner:
+def planner_of(family, data, ensemble: int, branched: bool, bc: bool = False) -> SACPlanner:
     model = model_of(family, ensemble)
     zero = torch.zeros(Z_DIM)
     belief = make_belief(BeliefConfig(), model.decoder, zero, zero, family.horizon)
@@ -95,7 +96,12 @@ def planner_of(family, data, ensemble: int, branched: bool) -> SACPlanner:
         bamdp, [8], reward, starts=starts, rollout_length=5 if branched else None
     )
     real = offline_transitions(family, data, prefix_beliefs(belief, data)) if branched else None
-    config = SACConfig(num_envs=8, real_ratio=0.5 if branched else 0.0, bf16=False)
+    config = SACConfig(
+        num_envs=8,
+        real_ratio=0.5 if branched else 0.0,
+        bc_alpha=2.5 if bc else None,
+        bf16=False,
+    )
     return SACPlanner(env, config, obs_keys=POLICY_OBS_KEYS, real_transitions=real)
 
 
@@ -147,7 +153,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     setup()
     family = make_family("halfcheetah")
     data = offline_data(family, torch.Generator().manual_seed(0))
-    ways = {"K1": (1, False), "K7": (7, False), "branched": (1, True)}
+    ways = {"K1": (1, False), "K7": (7, False), "branched": (1, True), "bc": (1, True, True)}
     planners = {name: planner_of(family, data, *way) for name, way in ways.items()}
     rate = best_rates(planners, args.transitions, args.blocks)
     per_epoch, per_step = fit_seconds(family, data, args.timed_epochs, args.timed_steps)
@@ -167,6 +173,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
             rate["K1"],
             "full-horizon rollouts from the initial law",
             ratio=rate["branched"] / rate["K1"],
+        ),
+        comparison_row(
+            "planning, the same + behaviour term bc_alpha = 2.5 (transitions/s)",
+            rate["bc"],
+            rate["branched"],
+            "branched + real ratio 0.5 without it",
+            ratio=rate["bc"] / rate["branched"],
         ),
         comparison_row(
             f"a run's model fits, VAE + members ({args.member_steps} + {args.refits} × "

@@ -6,6 +6,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from iwvi.config import SACConfig
+from iwvi.planning.fused import SACBatch
 from iwvi.planning.update import SACUpdate
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
 
@@ -62,6 +63,22 @@ def test_the_behaviour_gradient_is_the_scaled_squared_error_of_the_mean_action(u
         torch.testing.assert_close(g, e)
 
 
+def test_the_fused_behaviour_term_matches_its_autograd_reference():
+    batch = transitions(32, seed=4)
+    noise = torch.randn(2, 32, 1, generator=torch.Generator().manual_seed(5))
+    with_term, plain = build(bc_alpha=2.5), build(bc_alpha=None)
+    assert with_term.fused.bc_rows == 16 and plain.fused.bc_rows == 0
+    fused_batch = SACBatch.from_tensordict(batch, ["observation"])
+    losses = with_term.fused(fused_batch, noise)
+    plain_losses = plain.fused(fused_batch, noise)
+    plain.bc_alpha = 2.5
+    error = plain.behaviour_grads(batch[:16])  # adds the term's gradients to SAC's
+    assert float(losses["loss_bc"]) == pytest.approx(float(error), rel=1e-5)
+    assert float(losses["loss_actor"]) == pytest.approx(float(plain_losses["loss_actor"]))
+    for p, q in zip(with_term.fused.parameters, plain.fused.parameters, strict=True):
+        torch.testing.assert_close(p.grad, q.grad, rtol=1e-5, atol=1e-6)
+
+
 def test_the_behaviour_term_pulls_the_policy_to_the_real_actions():
     def error_after(bc_alpha):
         learner = build(bc_alpha=bc_alpha)
@@ -84,7 +101,7 @@ def test_the_behaviour_term_pulls_the_policy_to_the_real_actions():
 
 def test_the_update_reports_the_behaviour_loss_and_needs_real_rows():
     learner = build(bc_alpha=2.5)
-    losses = learner(replay(), 3, real=transitions(16, seed=2), real_batch=8)
+    losses = learner(replay(), 3, real=transitions(16, seed=2), real_batch=16)
     assert set(losses) == {"loss_actor", "loss_qvalue", "loss_bc"}
     assert torch.isfinite(losses["loss_bc"])
     with pytest.raises(ValueError, match="bc_alpha needs real transitions"):

@@ -151,6 +151,13 @@ class FusedSACGradients:
         actor_std: the actor's std mapping (see above).
         compile: compile the pass with ``torch.compile`` (static shapes; the first call of
             each batch shape compiles, in seconds; needs the C++ compiler inductor uses).
+        bc_alpha: with ``bc_rows``, TD3+BC's behaviour term on the batch's first ``bc_rows``
+            rows (the real transitions): the actor's loss adds
+            ``mean|Q₁(s, a)| / bc_alpha · mean ‖π̄(s) − a‖²`` there, ``π̄(s) = mid +
+            half·tanh(loc)`` and ``Q₁`` the first critic, both detached from the scale
+            (:meth:`~iwvi.planning.update.SACUpdate.behaviour_grads` is the autograd
+            reference). ``None``: SAC's actor loss alone.
+        bc_rows: the rows the behaviour term reads.
 
     With ``between`` (:meth:`__call__`), the critics' gradients are written first and
     ``between()`` runs (an optimiser step of the critics: the critic-first order of the
@@ -186,7 +193,12 @@ class FusedSACGradients:
         scale_lb: float = SCALE_LB,
         actor_std: str = "softplus",
         compile: bool = False,
+        bc_alpha: float | None = None,
+        bc_rows: int = 0,
     ) -> None:
+        if (bc_alpha is None) != (bc_rows == 0):
+            raise ValueError(f"bc_alpha={bc_alpha}, bc_rows={bc_rows}: expected both or neither")
+        self.bc_alpha, self.bc_rows = bc_alpha, bc_rows
         if actor_std not in ACTOR_STDS:
             raise ValueError(f"actor_std={actor_std!r}; expected one of {ACTOR_STDS}")
         self.actor_std = actor_std
@@ -229,6 +241,8 @@ class FusedSACGradients:
         bf16: bool = False,
         actor_std: str = "softplus",
         compile: bool = False,
+        bc_alpha: float | None = None,
+        bc_rows: int = 0,
     ) -> FusedSACGradients:
         """The fused gradients of a ``SACLoss(num_qvalue_nets=2, loss_function="l2",
         fixed_alpha=True)`` without a value network, on the networks of
@@ -254,6 +268,8 @@ class FusedSACGradients:
             bf16,
             actor_std=actor_std,
             compile=compile,
+            bc_alpha=bc_alpha,
+            bc_rows=bc_rows,
         )
 
     @torch.no_grad()
@@ -263,7 +279,8 @@ class FusedSACGradients:
         noise: torch.Tensor | None = None,
         between: Callable[[], None] | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Sets ``.grad`` of the actor and Q-network parameters; returns the two losses.
+        """Sets ``.grad`` of the actor and Q-network parameters; returns the two losses (and
+        ``loss_bc``, the behaviour term's squared error, with ``bc_alpha``).
 
         Args:
             batch: ``n`` transitions.
@@ -276,28 +293,31 @@ class FusedSACGradients:
         if noise is None:
             noise = torch.randn(2, *batch.action.shape, device=batch.action.device)
         if between is None:
-            loss_q, loss_actor, grads = self._joint(batch, noise)
+            loss_q, (loss_actor, loss_bc), grads = self._joint(batch, noise)
             for p, g in zip(self.parameters, grads, strict=True):
                 p.grad = g
-            return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
-        pass_, actor_w, loss_q, critic_grads = self._critic_first_half(batch, noise)
-        for p, g in zip(self.critic_parameters, critic_grads, strict=True):
-            p.grad = g
-        between()  # the critics' parameters change here; the actor's pass reads them after
-        loss_actor, actor_grads = self._actor_second_half(batch.obs, pass_, actor_w)
-        for p, g in zip(self.actor_parameters, actor_grads, strict=True):
-            p.grad = g
-        return {"loss_actor": loss_actor, "loss_qvalue": loss_q}
+        else:
+            pass_, actor_w, loss_q, critic_grads = self._critic_first_half(batch, noise)
+            for p, g in zip(self.critic_parameters, critic_grads, strict=True):
+                p.grad = g
+            between()  # the critics' parameters change here; the actor's pass reads them after
+            (loss_actor, loss_bc), actor_grads = self._actor_second_half(batch, pass_, actor_w)
+            for p, g in zip(self.actor_parameters, actor_grads, strict=True):
+                p.grad = g
+        losses = {"loss_actor": loss_actor, "loss_qvalue": loss_q}
+        if self.bc_alpha is not None:
+            losses["loss_bc"] = loss_bc
+        return losses
 
     def _joint_pass(
         self, batch: SACBatch, noise: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor], list[torch.Tensor]]:
         """Both losses and every gradient (actor's, then critics') from the same networks."""
         actor_w, critic_w = self.actor.prepare(), self.critic.prepare()
         pass_ = self._actor_forward(batch.obs, batch.next_obs, noise, actor_w)
         loss_q, critic_grads = self._critic_part(batch, pass_, critic_w)
-        loss_actor, actor_grads = self._actor_part(batch.obs, pass_, critic_w, actor_w)
-        return loss_q, loss_actor, actor_grads + critic_grads
+        actor_losses, actor_grads = self._actor_part(batch, pass_, critic_w, actor_w)
+        return loss_q, actor_losses, actor_grads + critic_grads
 
     def _critic_pass(
         self, batch: SACBatch, noise: torch.Tensor
@@ -309,10 +329,11 @@ class FusedSACGradients:
         return (pass_, actor_w, *self._critic_part(batch, pass_, self.critic.prepare()))
 
     def _actor_pass(
-        self, obs: torch.Tensor, pass_: _ActorPass, actor_w: Weights
-    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """``loss_actor`` and the actor's gradients, with the critics as they are now."""
-        return self._actor_part(obs, pass_, self.critic.prepare(), actor_w)
+        self, batch: SACBatch, pass_: _ActorPass, actor_w: Weights
+    ) -> tuple[tuple[torch.Tensor, torch.Tensor], list[torch.Tensor]]:
+        """``loss_actor`` (and ``loss_bc``) and the actor's gradients, with the critics as
+        they are now."""
+        return self._actor_part(batch, pass_, self.critic.prepare(), actor_w)
 
     def _std(self, raw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The actor's std of its raw output, and the std's derivative in the raw output."""
@@ -339,7 +360,7 @@ class FusedSACGradients:
         a = self.mid + self.half * t
         log_det = 2 * (math.log(2.0) - u - F.softplus(-2 * u))
         logp = (-0.5 * eps.square() - scale.log() - _LOG_SQRT_2PI - log_det).sum(-1)
-        return _ActorPass(acts, eps, scale, d_scale_d_raw, tanh_u, t, a, logp - self.log_half)
+        return _ActorPass(acts, loc, eps, scale, d_scale_d_raw, tanh_u, t, a, logp - self.log_half)
 
     def _critic_part(
         self, batch: SACBatch, pass_: _ActorPass, critic_w: Weights
@@ -360,10 +381,12 @@ class FusedSACGradients:
         return loss_q, self.critic.param_grads(acts_q, td.mul(2 / n).unsqueeze(-1), critic_w)
 
     def _actor_part(
-        self, obs: torch.Tensor, pass_: _ActorPass, critic_w: Weights, actor_w: Weights
-    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """``loss_actor`` and the actor's gradients: back through both critics on
-        ``(s, ã)``, ``a = mid + half·tanh(loc + scale·eps)`` and ``log π(a|s)``."""
+        self, batch: SACBatch, pass_: _ActorPass, critic_w: Weights, actor_w: Weights
+    ) -> tuple[tuple[torch.Tensor, torch.Tensor], list[torch.Tensor]]:
+        """``(loss_actor, loss_bc)`` and the actor's gradients: back through both critics on
+        ``(s, ã)``, ``a = mid + half·tanh(loc + scale·eps)`` and ``log π(a|s)``, plus the
+        behaviour term's through ``loc`` (``loss_bc`` is 0 without one)."""
+        obs = batch.obs
         n, d = obs.shape[0], obs.shape[-1]
         k = pass_.a.shape[-1]
         alpha = self.log_alpha.exp()
@@ -379,15 +402,36 @@ class FusedSACGradients:
         d_u = d_action * self.half * (1 - t.square()) + d_logp * 2 * tanh_u
         d_scale = d_u * pass_.eps[cur] - d_logp / pass_.scale[cur]
         d_raw = d_scale * pass_.d_scale_d_raw[cur]
+        loss_bc = torch.zeros((), device=obs.device)
+        if self.bc_alpha is not None:
+            loss_bc, d_loc = self._behaviour_part(batch, pass_.loc[n : n + self.bc_rows], critic_w)
+            d_u = torch.cat([d_u[: self.bc_rows] + d_loc, d_u[self.bc_rows :]])
         acts = pass_.acts
         acts_cur = Activations(acts.inputs[cur], [h[cur] for h in acts.hidden], acts.last[cur])
-        return loss_actor, self.actor.param_grads(acts_cur, torch.cat([d_u, d_raw], -1), actor_w)
+        d_out = torch.cat([d_u, d_raw], -1)
+        return (loss_actor, loss_bc), self.actor.param_grads(acts_cur, d_out, actor_w)
+
+    def _behaviour_part(
+        self, batch: SACBatch, loc: torch.Tensor, critic_w: Weights
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The behaviour term's squared error on the first ``bc_rows`` rows and its gradient
+        in the actor's ``loc`` there (scaled by ``mean|Q₁(s, a)| / bc_alpha``)."""
+        r = self.bc_rows
+        obs, action = batch.obs[:r], batch.action[:r]
+        q = self.critic.forward(torch.cat([obs, action], -1).expand(2, r, -1), critic_w)[1]
+        coef = q[0].abs().mean() / self.bc_alpha
+        tanh_loc = loc.tanh()
+        error = self.mid + self.half * tanh_loc - action
+        loss_bc = error.square().sum(-1).mean()
+        d_loc = coef * (2.0 / r) * error * self.half * (1 - tanh_loc.square())
+        return loss_bc, d_loc
 
 
 class _ActorPass(NamedTuple):
     """The actor's forward on ``[s'; s]`` (rows ``:n`` next states, ``n:`` states)."""
 
     acts: Activations
+    loc: torch.Tensor
     eps: torch.Tensor
     scale: torch.Tensor
     d_scale_d_raw: torch.Tensor

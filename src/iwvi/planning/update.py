@@ -138,7 +138,8 @@ class SACUpdate:
         graphed: capture the fused update as a CUDA graph (CUDA only; its Adam must be
             ``capturable``) after three eager warm-up updates, then replay it.
         bc_alpha: behaviour regularisation of the actor on each batch's real rows
-            (:meth:`behaviour_grads`); ``None``: SAC's actor loss alone.
+            (:meth:`behaviour_grads`; inside the fused pass where there is one, built with
+            the same ``bc_alpha``); ``None``: SAC's actor loss alone.
 
     Example:
         >>> from iwvi.planning import SACConfig
@@ -164,8 +165,8 @@ class SACUpdate:
         graphed: bool = False,
         bc_alpha: float | None = None,
     ) -> None:
-        if graphed and bc_alpha is not None:
-            raise ValueError("bc_alpha: the behaviour term is not part of a captured CUDA graph")
+        if fused is not None and fused.bc_alpha != bc_alpha:
+            raise ValueError(f"bc_alpha={bc_alpha}, but the fused pass has {fused.bc_alpha}")
         self.bc_alpha = bc_alpha
         self.loss_module, self.optimizer = loss_module, optimizer
         self.target_updater, self.fused, self.features = target_updater, fused, features
@@ -209,7 +210,6 @@ class SACUpdate:
         fused = config.update == "fused"
         critic_first = config.update_order == "critic_first"
         graphed = config.cuda_graph and device.type == "cuda" and fused and not critic_first
-        graphed = graphed and config.bc_alpha is None
         lrs = config.actor_lr, config.critic_lr
         optimizer = make_sac_optimizer(loss, *lrs, fused=fused, capturable=graphed)
         bf16 = fused and (native_bf16(device) if config.bf16 is None else config.bf16)
@@ -217,7 +217,15 @@ class SACUpdate:
         grads = None
         if fused:
             grads = FusedSACGradients.from_sac_loss(
-                loss, low, high, gamma, bf16, config.actor_std, compile_fused(config, device, bf16)
+                loss,
+                low,
+                high,
+                gamma,
+                bf16,
+                config.actor_std,
+                compile_fused(config, device, bf16),
+                config.bc_alpha,
+                config.real_batch if config.bc_alpha is not None else 0,
             )
         return cls(
             loss,
@@ -248,6 +256,11 @@ class SACUpdate:
         not synced)."""
         if self.bc_alpha is not None and not real_batch:
             raise ValueError("bc_alpha needs real transitions in every batch (real_batch > 0)")
+        if self.fused is not None and self.fused.bc_rows not in (0, real_batch):
+            raise ValueError(
+                f"real_batch={real_batch}, but the fused pass's behaviour term reads the first "
+                f"{self.fused.bc_rows} rows"
+            )
         batch = draw_batches(replay_buffer, num_updates, self.batch_size, real, real_batch)
         if self.fused is not None:
             batches = SACBatch.from_tensordict(batch, self.obs_keys, self.action_key)
@@ -265,7 +278,7 @@ class SACUpdate:
                     losses = self.fused(SACBatch(*(x[i] for x in batches)), between=between)
                 else:
                     losses = self.sacloss_backward(batch[i])
-                if self.bc_alpha is not None:
+                if self.bc_alpha is not None and self.fused is None:
                     losses["loss_bc"] = self.behaviour_grads(batch[i, :real_batch])
                 if not self.graphed:
                     self.optimizer.step()  # after step_critics: the actor's step alone
@@ -282,7 +295,8 @@ class SACUpdate:
         first critic, detached. TD3+BC scales the Q term by
         ``bc_alpha / mean|Q|`` and leaves the squared error alone; scaling the squared error
         instead keeps SAC's actor loss as it is and the same balance between the two. Returns
-        the squared error (detached)."""
+        the squared error (detached). The ``SACLoss`` path's term, and the reference of the
+        fused pass's."""
         loss = self.loss_module
         with torch.no_grad(), loss.qvalue_network_params[0].to_module(loss.qvalue_network):
             q_scale = loss.qvalue_network(real.clone(False))["state_action_value"].abs().mean()
