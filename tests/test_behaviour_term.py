@@ -6,7 +6,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from iwvi.config import SACConfig
-from iwvi.planning.fused import SACBatch
+from iwvi.planning import SACBatch
 from iwvi.planning.update import SACUpdate
 from iwvi.tasks import TaskFamilyEnv, ViscousPendulum
 

@@ -10,8 +10,9 @@ Example:
 """
 
 from iwvi.config.sac import WARM_START_MODES, SACConfig
+from iwvi.planning.batch import SACBatch, native_bf16
 from iwvi.planning.bookkeeping import ObjectiveCheck
-from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
+from iwvi.planning.fused import FusedSACGradients
 from iwvi.planning.modules import (
     ObservationFeatures,
     SACModules,

@@ -16,7 +16,8 @@ from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from iwvi.config.sac import COMPILE_MIN_UPDATES, SACConfig
-from iwvi.planning.fused import FusedSACGradients, SACBatch, native_bf16
+from iwvi.planning.batch import SACBatch, native_bf16
+from iwvi.planning.fused import FusedSACGradients
 from iwvi.planning.modules import (
     action_bounds,
     make_sac_loss,
