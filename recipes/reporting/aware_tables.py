@@ -5,6 +5,7 @@ its real return."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -15,7 +16,10 @@ from reporting.numbers import fmt, joint_return, paired, two_stage_return, verdi
 from reporting.peer_tables import paired_cell
 from reporting.study_tables import gap_closed, run_label, seed_oracle, study_rows
 
-__all__ = ["AWARE", "AWARE_COLUMNS", "aware_table", "best_peer", "bound_cell", "iteration_bound"]
+__all__ = [
+    *("AWARE", "AWARE_COLUMNS", "SUMMARY_COLUMNS", "aware_summary", "aware_table"),
+    *("best_peer", "bound_cell", "iteration_bound", "lost_acceptances"),
+]
 
 AWARE = "aware_"
 """Studies of the model-aware options: ``results/aware_*/<task>/``."""
@@ -26,6 +30,71 @@ AWARE_COLUMNS = (
     *("J / real return per iteration", "MM step: model + policy = iteration", "minutes"),
     "commit",
 )
+
+
+SUMMARY_COLUMNS = (
+    *("run", "seeds", "two-stage, mean", "joint, mean", "joint − best peer, mean of the seeds"),
+    *("J ≤ real + 2 s.e. (iterations)", "accepted MM steps that lost (paired < −1 s.e.)"),
+)
+
+
+def lost_acceptances(result: dict) -> tuple[int, int]:
+    """``(lost, accepted)``: the MM steps the run accepted, and how many of them lowered the
+    real return against the iteration before by more than one standard error (paired over the
+    evaluation tasks).
+
+    Example:
+        >>> its = {"1": {"eval": {"per_task": [1.0, 2.0, 3.0]}},
+        ...        "2": {"mm": {"accepted": True}, "eval": {"per_task": [0.0, 1.0, 1.0]}}}
+        >>> lost_acceptances({"iterations": its})
+        (1, 1)
+    """
+    lost = accepted = 0
+    its = sorted(result["iterations"], key=int)
+    for before, k in itertools.pairwise(its):
+        if result["iterations"][k].get("mm", {}).get("accepted"):
+            accepted += 1
+            a = result["iterations"][before]["eval"]["per_task"]
+            b = result["iterations"][k]["eval"]["per_task"]
+            diffs = [y - x for x, y in zip(a, b, strict=True)]
+            mean = sum(diffs) / len(diffs)
+            var = sum((d - mean) ** 2 for d in diffs) / (len(diffs) - 1)
+            lost += mean < -math.sqrt(var / len(diffs))
+    return lost, accepted
+
+
+def aware_summary(results: Path, task: str) -> list[str]:
+    """One row per run label of :func:`aware_table` over the seeds it has: the mean returns,
+    the mean paired distance to each seed's best peer, how many iterations' J is a bound and
+    how many accepted MM steps lost in the real family."""
+    rows = study_rows(results, task, AWARE)
+    if not rows:
+        return []
+    groups: dict[str, list[tuple[int, dict]]] = {}
+    for study, seed, r in rows:
+        groups.setdefault(run_label(r, study), []).append((seed, r))
+    lines = header(SUMMARY_COLUMNS)
+    for label, runs in groups.items():
+        n = len(runs)
+        two = sum(two_stage_return(r) for _, r in runs) / n
+        joint = sum(joint_return(r) for _, r in runs) / n
+        to_peer = []
+        for seed, r in runs:
+            peer = best_peer(results, DEFAULT, task, seed)
+            if peer is not None:
+                to_peer.append(paired_cell(r, peer[1])[0])
+        peer_cell = fmt(sum(to_peer) / len(to_peer), signed=True) if to_peer else "—"
+        bounds = [iteration_bound(r["iterations"][k]) for _, r in runs for k in r["iterations"]]
+        bounds = [b for b in bounds if b is not None]
+        held = sum(b["holds"] for b in bounds)
+        lost = [lost_acceptances(r) for _, r in runs]
+        seeds = ", ".join(str(seed) for seed, _ in runs)
+        lines.append(
+            f"| {label} | {seeds} | {fmt(two, signed=True)} | {fmt(joint, signed=True)} | "
+            f"{peer_cell} | {held} of {len(bounds)} | "
+            f"{sum(x for x, _ in lost)} of {sum(y for _, y in lost)} |"
+        )
+    return lines
 
 
 def best_peer(results: Path, study: str, task: str, seed: int) -> tuple[str, list[float]] | None:

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from reporting.aware_tables import AWARE, aware_table
+from reporting.aware_tables import AWARE, aware_summary, aware_table
 from reporting.figures import RETURN_ERROR_FIGURE, figures_of
 from reporting.joint_tables import TABLE1_LEGEND, header, joint_table, seed_verdict
 from reporting.layout import (
@@ -211,6 +211,10 @@ def _aware(ctx: Context) -> list[str]:
     return [line for task in MUJOCO_TASKS for line in aware_table(ctx.results, task)]
 
 
+def _aware_summary(ctx: Context) -> list[str]:
+    return [line for task in MUJOCO_TASKS for line in aware_summary(ctx.results, task)]
+
+
 def _penalty(ctx: Context) -> list[str]:
     return [line for task in MUJOCO_TASKS for line in penalty_tables(ctx.results, task)]
 
@@ -364,7 +368,13 @@ PAGES = {
     ),
     "results/halfcheetah.md": Page(
         "HalfCheetah",
-        {"tables": _mujoco, "ablations": _ablations, "aware": _aware, "penalty": _penalty},
+        {
+            "tables": _mujoco,
+            "ablations": _ablations,
+            "aware": _aware,
+            "aware_summary": _aware_summary,
+            "penalty": _penalty,
+        },
     ),
     "results/peers.md": Page("Peers: offline RL on the same data", {"tables": _peers}),
     "results/model-studies.md": Page("Model studies", {"scaling": _scaling}),
