@@ -12,7 +12,15 @@ from pathlib import Path
 
 from reporting.joint_tables import commit_cell, header, iteration_minutes, mm_cell
 from reporting.layout import DEFAULT
-from reporting.numbers import fmt, joint_return, paired, two_stage_return, verdict
+from reporting.numbers import (
+    fmt,
+    joint_return,
+    mean_se,
+    paired,
+    task_returns,
+    two_stage_return,
+    verdict,
+)
 from reporting.peer_tables import paired_cell
 from reporting.study_tables import gap_closed, run_label, seed_oracle, study_rows
 
@@ -54,12 +62,9 @@ def lost_acceptances(result: dict) -> tuple[int, int]:
     for before, k in itertools.pairwise(its):
         if result["iterations"][k].get("mm", {}).get("accepted"):
             accepted += 1
-            a = result["iterations"][before]["eval"]["per_task"]
-            b = result["iterations"][k]["eval"]["per_task"]
-            diffs = [y - x for x, y in zip(a, b, strict=True)]
-            mean = sum(diffs) / len(diffs)
-            var = sum((d - mean) ** 2 for d in diffs) / (len(diffs) - 1)
-            lost += mean < -math.sqrt(var / len(diffs))
+            pairs = zip(task_returns(result, before), task_returns(result, k), strict=True)
+            mean, se = mean_se([after - first for first, after in pairs])
+            lost += mean < -se
     return lost, accepted
 
 
